@@ -1,0 +1,44 @@
+# The two commands of the README: `make demo` and `make test`. Both create .venv
+# on first use and install the core, every plugin under plugins/ and the
+# evaluation harness in editable mode, with the CPU build of torch pinned.
+
+PYTHON ?= $(shell command -v python3.11 || command -v python3)
+VENV := .venv
+BIN := $(VENV)/bin
+TORCH := torch==2.13.0
+PLUGIN_DIRS := $(patsubst %/pyproject.toml,%,$(wildcard plugins/*/pyproject.toml))
+EVAL_DIR := $(patsubst %/pyproject.toml,%,$(wildcard evaluation/pyproject.toml))
+PACKAGES := $(foreach dir,$(PLUGIN_DIRS) $(EVAL_DIR),-e $(dir))
+SUITES := tests $(foreach dir,$(PLUGIN_DIRS) $(EVAL_DIR),$(dir)/tests)
+STAMP := $(VENV)/.installed
+
+.PHONY: install test demo bench lint clean
+
+$(STAMP): pyproject.toml $(wildcard plugins/*/pyproject.toml) $(wildcard evaluation/pyproject.toml)
+	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade "setuptools>=77" wheel
+	$(BIN)/python -m pip install --quiet $(TORCH)
+	$(BIN)/python -m pip install --quiet --no-build-isolation $(TORCH) -e '.[sb3,dev]' $(PACKAGES)
+	touch $(STAMP)
+
+install: $(STAMP)
+
+# Each suite runs on its own, so that one which collects no tests (pytest exit 5) fails the run.
+test: install
+	@status=0; for suite in $(SUITES); do \
+	  echo "== $$suite"; \
+	  $(BIN)/python -m pytest -q $$suite || status=1; \
+	done; exit $$status
+
+demo: install
+	$(BIN)/fir-memory compare --n 400
+
+bench: install
+	$(BIN)/python -m pytest -q benchmarks -p no:randomly --benchmark-only -m "slow or not slow"
+
+lint: install
+	$(BIN)/ruff check .
+	$(BIN)/ruff format --check .
+
+clean:
+	rm -rf $(VENV)

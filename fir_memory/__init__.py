@@ -1,0 +1,49 @@
+"""fir-memory: vicarious fear for reinforcement-learning agents.
+
+A fear memory is shown a few labelled examples of dangerous situations; while an
+agent trains, the memory's fear of each new observation becomes a dense negative
+reward that keeps the agent away from hazards it has never touched.
+"""
+
+from fir_memory.checkpoint import load
+from fir_memory.config import MemoryConfig
+from fir_memory.errors import (
+    BackendImportError,
+    CheckpointError,
+    ConfigError,
+    DataError,
+    DuplicateBackendError,
+    FirMemoryError,
+    MissingCheckpointError,
+    NotFittedError,
+    ObservationError,
+    UnknownBackendError,
+)
+from fir_memory.memory import Examples, FearMemory, FitReport
+from fir_memory.phobia import PhobiaDataset
+from fir_memory.registry import BackendInfo, create, list_backends, register_backend
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "BackendImportError",
+    "BackendInfo",
+    "CheckpointError",
+    "ConfigError",
+    "DataError",
+    "DuplicateBackendError",
+    "Examples",
+    "FearMemory",
+    "FirMemoryError",
+    "FitReport",
+    "MemoryConfig",
+    "MissingCheckpointError",
+    "NotFittedError",
+    "ObservationError",
+    "PhobiaDataset",
+    "UnknownBackendError",
+    "create",
+    "list_backends",
+    "load",
+    "register_backend",
+]

@@ -1,0 +1,202 @@
+"""The ``fir-memory`` command: list backends, collect phobia data, fit, score and compare memories."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+
+from fir_memory import metrics
+from fir_memory.checkpoint import load
+from fir_memory.errors import FirMemoryError
+from fir_memory.phobia import PhobiaDataset, collect, collect_with_heldout, labelled
+from fir_memory.registry import backend_class, create, list_backends
+from fir_memory.specs import parse_spec, split_specs
+
+TRANSFER_ENVS = (
+    "MiniGrid-LavaGapS7-v0",
+    "MiniGrid-Dynamic-Obstacles-6x6-v0",
+    "MiniGrid-LavaCrossingS9N1-v0",
+    "MiniGrid-DistShift1-v0",
+)
+"""The four environments where fear learnt in Empty rooms is tested."""
+
+
+def format_table(headers: Sequence[str], rows: Sequence[Sequence[object]]) -> str:
+    """A plain-text table with columns padded to their widest cell."""
+    cells = [[str(h) for h in headers]] + [[str(c) for c in row] for row in rows]
+    widths = [max(len(row[i]) for row in cells) for i in range(len(headers))]
+    lines = ["  ".join(cell.ljust(width) for cell, width in zip(row, widths, strict=True)).rstrip() for row in cells]
+    lines.insert(1, "  ".join("-" * width for width in widths))
+    return "\n".join(lines)
+
+
+def _cmd_backends(args: argparse.Namespace) -> int:
+    records = list_backends()
+    if not records:
+        print("no backends installed (entry-point group fir_memory.backends)")
+        return 0
+    names = [info.name for info in records]
+    headers = ["name", "distribution", "version", "value"]
+    rows = []
+    failed = False
+    for info in records:
+        row: list[object] = [info.name, info.distribution or "(in process)", info.version or "-", info.value]
+        if names.count(info.name) > 1:
+            row[0] = f"{info.name} (conflict)"
+        if args.check:
+            try:
+                backend_class(info.name)
+                row.append("ok")
+            except FirMemoryError as error:
+                row.append(f"error: {error}")
+                failed = True
+        rows.append(row)
+    if args.check:
+        headers.append("status")
+    print(format_table(headers, rows))
+    return 1 if failed else 0
+
+
+def _cmd_collect(args: argparse.Namespace) -> int:
+    data = collect(
+        args.shots,
+        hazards=tuple(args.hazards.split(",")),
+        sizes=tuple(int(size) for size in args.sizes.split(",")),
+        seed=args.seed,
+    )
+    data.save(args.output)
+    counts = data.counts
+    print(f"wrote {len(data)} examples ({counts['avoid']} avoid, {counts['other']} other) to {args.output}")
+    return 0
+
+
+def _cmd_fit(args: argparse.Namespace) -> int:
+    spec = parse_spec(args.backend)
+    data = PhobiaDataset.load(args.data)
+    heldout = None
+    if args.heldout:
+        heldout = PhobiaDataset.load(args.heldout)
+    elif args.heldout_seed is not None:
+        meta = data.meta
+        heldout = collect(
+            args.heldout_shots,
+            hazards=tuple(meta.get("hazards", ("lava", "ball"))),
+            sizes=tuple(meta.get("sizes", (5, 6, 8))),
+            seed=args.heldout_seed,
+        )
+    memory = create(spec.name, **spec.config)
+    report = memory.fit(data, seed=args.seed, heldout=heldout)
+    memory.save(args.output)
+    if args.json:
+        print(json.dumps(report.to_dict(), indent=2))
+    else:
+        print(report)
+        print(f"saved to {args.output}")
+    return 0
+
+
+def _cmd_score(args: argparse.Namespace) -> int:
+    memory = load(args.checkpoint)
+    data = labelled(args.env, args.n, seed=args.seed)
+    fear = memory.fear_of(data.obs)
+    predicted = fear >= args.threshold
+    rows = [
+        ["accuracy", f"{metrics.accuracy(fear, data.labels, args.threshold):.3f}"],
+        ["balanced accuracy", f"{metrics.balanced_accuracy(fear, data.labels, args.threshold):.3f}"],
+        ["recall avoid", f"{predicted[data.labels == 1].mean():.3f}"],
+        ["recall other", f"{(~predicted[data.labels == 0]).mean():.3f}"],
+        ["observations", str(len(data))],
+    ]
+    print(f"{memory.name} on {args.env}")
+    print(format_table(["metric", "value"], rows))
+    return 0
+
+
+def _cmd_compare(args: argparse.Namespace) -> int:
+    specs = split_specs(args.backends) if args.backends else [parse_spec(n) for n in sorted({i.name for i in list_backends()})]
+    envs = args.envs.split(",") if args.envs else list(TRANSFER_ENVS)
+    train, heldout = collect_with_heldout(args.shots, heldout_per_class=args.heldout_shots, seed=args.seed)
+    transfer = {env: labelled(env, args.n, seed=args.seed) for env in envs}
+    headers = ["backend", "Empty acc", "Empty bal"] + [_short(env) for env in envs] + ["fit s"]
+    rows = []
+    for spec in specs:
+        print(f"fitting {spec.label} ...", file=sys.stderr, flush=True)
+        memory = create(spec.name, **spec.config)
+        report = memory.fit(train, seed=args.seed, heldout=heldout)
+        row = [spec.label, f"{report.heldout_accuracy:.3f}", f"{report.balanced_accuracy:.3f}"]
+        row += [f"{memory.balanced_accuracy(transfer[env]):.3f}" for env in envs]
+        rows.append(row + [f"{report.seconds:.1f}"])
+    print(
+        f"Held-out accuracy on Empty rooms ({args.shots} shots per class, seed {args.seed}) and "
+        f"balanced accuracy on {args.n} labelled observations of each environment"
+    )
+    print(format_table(headers, rows))
+    return 0
+
+
+def _short(env_id: str) -> str:
+    return env_id.removeprefix("MiniGrid-").removesuffix("-v0")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of ``fir-memory``."""
+    parser = argparse.ArgumentParser(prog="fir-memory", description=__doc__)
+    commands = parser.add_subparsers(dest="command", required=True)
+
+    backends = commands.add_parser("backends", help="list installed backends", description="List installed backends without importing them.")
+    backends.add_argument("--check", action="store_true", help="import each backend and show whether it works")
+    backends.set_defaults(run=_cmd_backends)
+
+    collecting = commands.add_parser("collect", help="collect phobia data to .npz", description="Collect phobia data from Empty rooms with hazards.")
+    collecting.add_argument("output", help="destination .npz file")
+    collecting.add_argument("--shots", type=int, default=64, help="examples per class (default 64)")
+    collecting.add_argument("--hazards", default="lava,ball", help="comma-separated hazards (default lava,ball)")
+    collecting.add_argument("--sizes", default="5,6,8", help="comma-separated Empty room sizes (default 5,6,8)")
+    collecting.add_argument("--seed", type=int, default=0, help="data seed (default 0)")
+    collecting.set_defaults(run=_cmd_collect)
+
+    fitting = commands.add_parser("fit", help="fit a backend on phobia data, save a checkpoint", description="Fit a backend on a phobia dataset and save it.")
+    fitting.add_argument("backend", help="backend spec, e.g. knn or 'knn[k=3,focus_sigma=1.0]'")
+    fitting.add_argument("data", help="phobia dataset (.npz from 'collect')")
+    fitting.add_argument("-o", "--output", required=True, help="checkpoint to write (.safetensors)")
+    fitting.add_argument("--seed", type=int, default=0, help="fit seed (default 0)")
+    held = fitting.add_mutually_exclusive_group()
+    held.add_argument("--heldout", help="held-out phobia dataset (.npz); default: hold out 20%% of the data")
+    held.add_argument("--heldout-seed", type=int, help="collect a fresh held-out set with this seed instead")
+    fitting.add_argument("--heldout-shots", type=int, default=256, help="per class, with --heldout-seed (default 256)")
+    fitting.add_argument("--json", action="store_true", help="print the report as JSON")
+    fitting.set_defaults(run=_cmd_fit)
+
+    scoring = commands.add_parser("score", help="accuracy of a checkpoint on an environment", description="Score a saved memory on labelled observations of a MiniGrid environment.")
+    scoring.add_argument("checkpoint", help="checkpoint written by 'fit'")
+    scoring.add_argument("env", help="MiniGrid environment id, e.g. MiniGrid-LavaGapS7-v0")
+    scoring.add_argument("--n", type=int, default=1000, help="labelled observations, half of each class (default 1000)")
+    scoring.add_argument("--seed", type=int, default=0, help="seed of the observations (default 0)")
+    scoring.add_argument("--threshold", type=float, default=0.5, help="fear at or above it predicts avoid (default 0.5)")
+    scoring.set_defaults(run=_cmd_score)
+
+    comparing = commands.add_parser("compare", help="accuracy table of several backends", description="Fit backends on the same phobia data and tabulate their accuracy on Empty rooms and the transfer environments.")
+    comparing.add_argument("--backends", help="comma-separated specs (default: every installed backend)")
+    comparing.add_argument("--envs", help="comma-separated environment ids (default: the four transfer environments)")
+    comparing.add_argument("--shots", type=int, default=64, help="examples per class to fit on (default 64)")
+    comparing.add_argument("--heldout-shots", type=int, default=256, help="held-out examples per class (default 256)")
+    comparing.add_argument("--n", type=int, default=1000, help="labelled observations per environment (default 1000)")
+    comparing.add_argument("--seed", type=int, default=0, help="seed of data and fits (default 0)")
+    comparing.set_defaults(run=_cmd_compare)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the command line; returns the exit status."""
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.run(args))
+    except (FirMemoryError, FileNotFoundError) as error:
+        print(f"fir-memory {args.command}: error: {error}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

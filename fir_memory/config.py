@@ -1,0 +1,132 @@
+"""Config dataclasses: one per backend, validated on construction.
+
+A backend's settings are one dataclass deriving from :class:`MemoryConfig`, with
+a one-line docstring under each field. Constructing it checks every field
+against its type hint (``int``, ``float``, ``bool``, ``str``, ``Literal[...]``
+and ``X | None``) and then calls :meth:`MemoryConfig.validate` for ranges; a
+bad value raises :class:`~fir_memory.errors.ConfigError` naming the field.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import types
+import typing
+from dataclasses import dataclass
+from typing import Any, Literal, TypeVar
+
+from fir_memory.errors import ConfigError
+
+ConfigT = TypeVar("ConfigT", bound="MemoryConfig")
+
+
+@dataclass
+class MemoryConfig:
+    """Settings every backend accepts: how observations are encoded."""
+
+    encoder: Literal["minigrid", "vector"] = "minigrid"
+    """Observation encoder: "minigrid" (symbolic (7, 7, 3) image codes) or "vector" (float vectors)."""
+    focus_sigma: float | None = None
+    """MiniGrid only: weight each cell by exp(-d / focus_sigma), d its distance to the cell in front; None is off."""
+    channels: Literal["object", "all"] = "object"
+    """MiniGrid only: one-hot of the object code alone (539 features) or of object, colour and state (980)."""
+
+    def __post_init__(self) -> None:
+        check_field_types(self)
+        self.validate()
+
+    def validate(self) -> None:
+        """Check ranges and relations between fields; subclasses extend it and call super()."""
+        if self.focus_sigma is not None:
+            require(self, "focus_sigma", self.focus_sigma > 0, "a positive number or None")
+            require(self, "encoder", self.encoder == "minigrid", '"minigrid" when focus_sigma is set')
+
+    def to_dict(self) -> dict[str, Any]:
+        """The config as a JSON-ready dict."""
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls: type[ConfigT], values: dict[str, Any]) -> ConfigT:
+        """Build a config, rejecting unknown field names with the list of known ones.
+
+        Args:
+            values: field names and values; missing fields take their defaults.
+
+        Returns:
+            The validated config.
+        """
+        known = [f.name for f in dataclasses.fields(cls)]
+        unknown = [name for name in values if name not in known]
+        if unknown:
+            raise ConfigError(
+                f"{cls.__name__} has no field {unknown[0]!r}; its fields are: {', '.join(known)}",
+                field=unknown[0],
+            )
+        return cls(**values)
+
+
+def require(config: MemoryConfig, field: str, ok: bool, expected: str) -> None:
+    """Raise a :class:`ConfigError` naming ``field`` unless ``ok``.
+
+    Args:
+        config: the config being validated.
+        field: the offending field's name.
+        ok: the condition that must hold.
+        expected: what a good value looks like, e.g. "a positive integer".
+    """
+    if not ok:
+        value = getattr(config, field)
+        raise ConfigError(
+            f"{type(config).__name__}.{field} must be {expected}, got {value!r}", field=field
+        )
+
+
+def check_field_types(config: MemoryConfig) -> None:
+    """Check each field against its type hint, converting ints given for float fields."""
+    hints = typing.get_type_hints(type(config))
+    for field in dataclasses.fields(config):
+        value = getattr(config, field.name)
+        hint = hints[field.name]
+        ok, converted = _conform(value, hint)
+        if not ok:
+            raise ConfigError(
+                f"{type(config).__name__}.{field.name} must be {_describe(hint)}, got {value!r}",
+                field=field.name,
+            )
+        setattr(config, field.name, converted)
+
+
+def _conform(value: Any, hint: Any) -> tuple[bool, Any]:
+    origin = typing.get_origin(hint)
+    if origin in (typing.Union, types.UnionType):
+        for option in typing.get_args(hint):
+            ok, converted = _conform(value, option)
+            if ok:
+                return True, converted
+        return False, value
+    if origin is Literal:
+        return value in typing.get_args(hint), value
+    if hint is type(None):
+        return value is None, value
+    if hint is bool:
+        return isinstance(value, bool), value
+    if hint is int:
+        return isinstance(value, int) and not isinstance(value, bool), value
+    if hint is float:
+        if isinstance(value, (int, float)) and not isinstance(value, bool):
+            return True, float(value)
+        return False, value
+    if hint is str:
+        return isinstance(value, str), value
+    return True, value
+
+
+def _describe(hint: Any) -> str:
+    origin = typing.get_origin(hint)
+    if origin in (typing.Union, types.UnionType):
+        return " or ".join(_describe(option) for option in typing.get_args(hint))
+    if origin is Literal:
+        return "one of " + ", ".join(repr(choice) for choice in typing.get_args(hint))
+    if hint is type(None):
+        return "None"
+    return f"a {getattr(hint, '__name__', hint)}"

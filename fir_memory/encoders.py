@@ -1,0 +1,223 @@
+"""Encoders: raw observations in, float feature matrices out.
+
+Every backend encodes through one of these, so that the memories differ only in
+their memory mathematics. An encoder validates what it is given (shape, dtype,
+values) and turns a batch into a ``(B, F)`` float32 tensor in one vectorised
+operation.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from typing import Any
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from fir_memory import minigrid_codes as codes
+from fir_memory.config import MemoryConfig
+from fir_memory.errors import ObservationError
+
+ArrayLike = np.ndarray | Tensor
+
+
+class Encoder(ABC):
+    """Turns a batch of observations into features of a fixed width."""
+
+    feature_dim: int | None
+    """Width of the features; None until :meth:`fit` has seen data (vector encoder)."""
+
+    binary: bool
+    """True when every feature is 0 or 1 (a backend may then use bit-packed search)."""
+
+    @abstractmethod
+    def batch(self, obs: Any) -> tuple[Tensor, bool]:
+        """Validate observations and give them a batch axis.
+
+        Args:
+            obs: one observation or a batch of them.
+
+        Returns:
+            The batch as a tensor (no copy where possible) and whether the input was a
+            single observation without a batch axis.
+        """
+
+    @abstractmethod
+    def encode(self, batch: Tensor) -> Tensor:
+        """Features of a validated batch, shape (B, feature_dim), float32."""
+
+    def fit(self, obs: Any) -> None:
+        """Learn what the encoder needs from training observations (nothing by default)."""
+
+    def state(self) -> dict[str, Any]:
+        """What a checkpoint must hold to rebuild this encoder (JSON-ready)."""
+        return {"feature_dim": self.feature_dim}
+
+    def load_state(self, state: dict[str, Any]) -> None:
+        """Restore what :meth:`state` returned."""
+
+
+def _as_tensor(obs: Any) -> Tensor:
+    if isinstance(obs, Tensor):
+        return obs.detach()
+    if isinstance(obs, (list, tuple)):
+        obs = np.asarray(obs)
+    if not isinstance(obs, np.ndarray):
+        raise ObservationError(
+            f"expected a numpy array or torch tensor of observations, got {type(obs).__name__}"
+        )
+    if obs.dtype == object:
+        raise ObservationError("expected a numeric array of observations, got dtype object")
+    return torch.from_numpy(np.ascontiguousarray(obs))
+
+
+class MiniGridEncoder(Encoder):
+    """One-hot of MiniGrid's symbolic image, optionally weighted towards the cell in front.
+
+    Each of the 7 x 7 cells contributes a one-hot block of its object code (11
+    values; with ``channels="all"`` also its colour and state codes, 20 values).
+    With ``focus_sigma`` set, the block of a cell at distance d (Euclidean, in
+    cells) from the cell in front of the agent is multiplied by exp(-d / sigma).
+
+    Args:
+        focus_sigma: the focus width in cells, or None for an unweighted one-hot.
+        channels: "object" or "all".
+    """
+
+    def __init__(self, focus_sigma: float | None = None, channels: str = "object") -> None:
+        self.focus_sigma = focus_sigma
+        self.channels = channels
+        self.block = codes.NUM_OBJECTS
+        if channels == "all":
+            self.block += codes.NUM_COLORS + codes.NUM_STATES
+        cells = codes.VIEW_SIZE * codes.VIEW_SIZE
+        self.feature_dim = cells * self.block
+        self.binary = focus_sigma is None
+        self._cell_weights = self._focus_weights(focus_sigma).reshape(cells)
+
+    @staticmethod
+    def _focus_weights(focus_sigma: float | None) -> Tensor:
+        size = codes.VIEW_SIZE
+        if focus_sigma is None:
+            return torch.ones(size, size)
+        x = torch.arange(size, dtype=torch.float32).view(size, 1)
+        y = torch.arange(size, dtype=torch.float32).view(1, size)
+        fx, fy = codes.FRONT_CELL
+        distance = torch.sqrt((x - fx) ** 2 + (y - fy) ** 2)
+        return torch.exp(-distance / focus_sigma)
+
+    def batch(self, obs: Any) -> tuple[Tensor, bool]:
+        if isinstance(obs, dict):
+            raise ObservationError(
+                "got a dict observation; pass its 'image' entry (the fear wrappers do this for you)"
+            )
+        tensor = _as_tensor(obs)
+        expected = (codes.VIEW_SIZE, codes.VIEW_SIZE, codes.CHANNELS)
+        if tensor.ndim not in (3, 4) or tuple(tensor.shape[-3:]) != expected:
+            hint = ""
+            if tensor.ndim in (3, 4) and tuple(tensor.shape[-3:]) == (3, 7, 7):
+                hint = " (it looks channel-first: put the fear wrapper inside VecTransposeImage)"
+            elif tensor.ndim in (3, 4) and tensor.shape[-1] == 3 and tensor.shape[-2] > 7:
+                hint = " (it looks like RGB pixels: use MiniGrid's symbolic 'image', not a render)"
+            raise ObservationError(
+                f"expected MiniGrid symbolic images of shape (7, 7, 3) or (B, 7, 7, 3), "
+                f"got shape {tuple(tensor.shape)}{hint}"
+            )
+        if tensor.dtype.is_floating_point or tensor.dtype.is_complex or tensor.dtype == torch.bool:
+            raise ObservationError(
+                f"expected integer object/colour/state codes (uint8), got dtype {tensor.dtype}"
+            )
+        single = tensor.ndim == 3
+        if single:
+            tensor = tensor.unsqueeze(0)
+        if tensor.numel():
+            self._check_codes(tensor)
+        return tensor, single
+
+    def _check_codes(self, tensor: Tensor) -> None:
+        limits = (codes.NUM_OBJECTS, codes.NUM_COLORS, codes.NUM_STATES)
+        checked = 1 if self.channels == "object" else 3
+        for channel in range(checked):
+            values = tensor[..., channel]
+            low, high = int(values.min()), int(values.max())
+            if low < 0 or high >= limits[channel]:
+                name = ("object", "colour", "state")[channel]
+                raise ObservationError(
+                    f"{name} codes must lie in [0, {limits[channel] - 1}], found values in "
+                    f"[{low}, {high}]"
+                )
+
+    def encode(self, batch: Tensor) -> Tensor:
+        size = batch.shape[0]
+        cells = codes.VIEW_SIZE * codes.VIEW_SIZE
+        flat = batch.reshape(size, cells, codes.CHANNELS).long()
+        index = flat[:, :, 0]
+        if self.channels == "all":
+            colour = flat[:, :, 1] + codes.NUM_OBJECTS
+            state = flat[:, :, 2] + codes.NUM_OBJECTS + codes.NUM_COLORS
+            index = torch.stack([index, colour, state], dim=2)
+        else:
+            index = index.unsqueeze(2)
+        offsets = (torch.arange(cells) * self.block).view(1, cells, 1)
+        index = (index + offsets).reshape(size, -1)
+        weights = self._cell_weights.view(1, cells, 1).expand(size, cells, index.shape[1] // cells)
+        features = torch.zeros(size, self.feature_dim)
+        features.scatter_(1, index, weights.reshape(size, -1))
+        return features
+
+    def cell_view(self, features: Tensor) -> Tensor:
+        """Features reshaped to (B, 7, 7, block), indexed [x, y] like the image."""
+        return features.view(features.shape[0], codes.VIEW_SIZE, codes.VIEW_SIZE, self.block)
+
+
+class VectorEncoder(Encoder):
+    """Float vectors taken as they are, for memories outside MiniGrid.
+
+    The width is learnt from the first training data; NaN and infinite values are refused.
+    """
+
+    binary = False
+
+    def __init__(self) -> None:
+        self.feature_dim = None
+
+    def batch(self, obs: Any) -> tuple[Tensor, bool]:
+        tensor = _as_tensor(obs)
+        if tensor.dtype.is_complex or tensor.dtype == torch.bool:
+            raise ObservationError(f"expected real-valued vectors, got dtype {tensor.dtype}")
+        if tensor.ndim not in (1, 2):
+            raise ObservationError(
+                f"expected vectors of shape (D,) or (B, D), got shape {tuple(tensor.shape)}"
+            )
+        single = tensor.ndim == 1
+        if single:
+            tensor = tensor.unsqueeze(0)
+        if self.feature_dim is not None and tensor.shape[1] != self.feature_dim:
+            raise ObservationError(
+                f"expected vectors of width {self.feature_dim}, got shape {tuple(tensor.shape)}"
+            )
+        tensor = tensor.to(torch.float32)
+        finite = torch.isfinite(tensor)
+        if not bool(finite.all()):
+            row = int((~finite).any(dim=1).nonzero()[0, 0])
+            raise ObservationError(f"observation {row} of the batch contains NaN or infinite values")
+        return tensor, single
+
+    def encode(self, batch: Tensor) -> Tensor:
+        return batch.to(torch.float32)
+
+    def fit(self, obs: Any) -> None:
+        if self.feature_dim is None:
+            tensor, _ = self.batch(obs)
+            self.feature_dim = int(tensor.shape[1])
+
+    def load_state(self, state: dict[str, Any]) -> None:
+        self.feature_dim = state.get("feature_dim")
+
+
+def make_encoder(config: MemoryConfig) -> Encoder:
+    """The encoder a config asks for."""
+    if config.encoder == "minigrid":
+        return MiniGridEncoder(config.focus_sigma, config.channels)
+    return VectorEncoder()

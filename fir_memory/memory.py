@@ -1,0 +1,304 @@
+"""The FearMemory interface that every backend implements.
+
+A backend is a small subclass that fills in three methods:
+
+- :meth:`FearMemory.build` creates its parameters and buffers for features of a
+  given width (called again by every ``fit``, so that fitting starts afresh);
+- :meth:`FearMemory.fit_features` learns or stores the encoded examples;
+- :meth:`FearMemory.score` maps a batch of features to fear in [0, 1].
+
+Everything else (input validation, encoding, seeding, timing, metrics,
+checkpoints) lives here once.
+"""
+
+from __future__ import annotations
+
+import itertools
+import os
+import time
+from abc import ABC, abstractmethod
+from dataclasses import asdict, dataclass, field
+from typing import Any, ClassVar, Generic
+
+import numpy as np
+import torch
+from torch import Tensor, nn
+
+from fir_memory import metrics
+from fir_memory.config import ConfigT, MemoryConfig
+from fir_memory.encoders import Encoder, make_encoder
+from fir_memory.errors import ConfigError, DataError, NotFittedError
+from fir_memory.phobia import AVOID, OTHER, PhobiaDataset
+
+_EVAL_CHUNK = 4096
+
+
+@dataclass
+class Examples:
+    """Encoded examples handed to a backend: features (N, F) float32 and labels (N,) int64."""
+
+    features: Tensor
+    labels: Tensor
+
+    def __len__(self) -> int:
+        return len(self.labels)
+
+
+@dataclass
+class FitReport:
+    """What :meth:`FearMemory.fit` measured."""
+
+    backend: str
+    """Registry name of the backend."""
+    train_accuracy: float
+    """Accuracy on the examples the memory was fitted on."""
+    heldout_accuracy: float
+    """Accuracy on the held-out examples."""
+    balanced_accuracy: float
+    """Balanced accuracy (mean recall of avoid and other) on the held-out examples."""
+    shots: int
+    """Examples per class the memory was fitted on (the smaller class)."""
+    heldout_size: int
+    """Number of held-out examples."""
+    seconds: float
+    """Wall time of fitting, metrics excluded."""
+    seed: int
+    """Seed the fit ran under."""
+    history: list[dict[str, float]] = field(default_factory=list)
+    """Training curve of learned backends (one dict per logged step); empty for stored ones."""
+    details: dict[str, Any] = field(default_factory=dict)
+    """Backend-specific figures, e.g. the episode where training stopped."""
+
+    def to_dict(self) -> dict[str, Any]:
+        """The report as a JSON-ready dict."""
+        return asdict(self)
+
+    def __str__(self) -> str:
+        lines = [
+            f"backend            {self.backend}",
+            f"shots per class    {self.shots}",
+            f"train accuracy     {self.train_accuracy:.3f}",
+            f"held-out accuracy  {self.heldout_accuracy:.3f}  (n={self.heldout_size})",
+            f"balanced accuracy  {self.balanced_accuracy:.3f}",
+            f"fit seconds        {self.seconds:.2f}",
+            f"seed               {self.seed}",
+        ]
+        if self.history:
+            lines.append(f"history            {len(self.history)} logged steps")
+        lines += [f"{key:<18} {value}" for key, value in self.details.items()]
+        return "\n".join(lines)
+
+
+class FearMemory(nn.Module, ABC, Generic[ConfigT]):
+    """A memory of dangerous situations that scores new observations by fear.
+
+    Args:
+        config: the backend's config (an instance of :attr:`config_class`); None takes
+            the defaults.
+    """
+
+    config_class: ClassVar[type[MemoryConfig]] = MemoryConfig
+    """The dataclass of this backend's settings."""
+    requires_fit: ClassVar[bool] = True
+    """False for memories that know their answer without examples (the oracle)."""
+
+    def __init__(self, config: ConfigT | None = None) -> None:
+        super().__init__()
+        if config is None:
+            config = self.config_class()  # type: ignore[assignment]
+        if not isinstance(config, self.config_class):
+            raise ConfigError(
+                f"{type(self).__name__} takes a {self.config_class.__name__}, "
+                f"got {type(config).__name__}"
+            )
+        self.config: ConfigT = config  # type: ignore[assignment]
+        self.encoder: Encoder = make_encoder(config)
+        self.backend_name: str | None = None
+        self.fitted = not self.requires_fit
+        if self.encoder.feature_dim is not None:
+            self.build(self.encoder.feature_dim)
+
+    # -- what a backend fills in ------------------------------------------------
+
+    def build(self, feature_dim: int) -> None:  # noqa: B027  (optional hook)
+        """Create parameters and buffers for features of width ``feature_dim``.
+
+        Called on construction when the width is known, again at the start of every
+        :meth:`fit` (under the fit's seed), and by :func:`fir_memory.load`. Memory
+        contents of variable size should be registered as buffers (an empty
+        ``(0, F)`` tensor is fine): checkpoints restore buffers at their saved size.
+        """
+
+    def fit_features(self, train: Examples, heldout: Examples) -> list[dict[str, float]] | None:
+        """Learn or store the encoded training examples.
+
+        Args:
+            train: the examples to fit on.
+            heldout: examples kept out of fitting; use them only to decide when to stop.
+
+        Returns:
+            The training history (or None); ``self.fit_details`` may be set for the report.
+        """
+        if self.requires_fit:
+            raise NotImplementedError(f"{type(self).__name__} does not implement fit_features")
+        return None
+
+    @abstractmethod
+    def score(self, features: Tensor) -> Tensor:
+        """Fear of each row of ``features`` (B, F): a (B,) tensor in [0, 1]."""
+
+    # -- the public interface ---------------------------------------------------
+
+    @property
+    def name(self) -> str:
+        """The registry name of this backend (the class name if it was never registered)."""
+        if self.backend_name is None:
+            from fir_memory.registry import name_of
+
+            self.backend_name = name_of(type(self)) or type(self).__name__
+        return self.backend_name
+
+    @property
+    def device(self) -> torch.device:
+        """Where the memory's tensors live."""
+        for tensor in itertools.chain(self.parameters(), self.buffers()):
+            return tensor.device
+        return torch.device("cpu")
+
+    def fit(
+        self,
+        data: PhobiaDataset,
+        *,
+        seed: int | None = None,
+        heldout: PhobiaDataset | None = None,
+    ) -> FitReport:
+        """Learn or store the labelled examples, starting from scratch.
+
+        Args:
+            data: the phobia examples.
+            seed: seeds everything random in fitting (None means 0, so fits are
+                reproducible by default); the global torch RNG state is left as it was.
+            heldout: examples to measure held-out accuracy on. When None, a stratified
+                20% of ``data`` is held out and the memory is fitted on the rest.
+
+        Returns:
+            A :class:`FitReport`.
+        """
+        seed = 0 if seed is None else int(seed)
+        _check_dataset(data, "data")
+        if heldout is None:
+            data, heldout = data.split(0.2, seed=seed)
+        _check_dataset(heldout, "heldout", need_both=False)
+        start = time.perf_counter()
+        self.fit_details: dict[str, Any] = {}
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(seed)
+            self.encoder.fit(data.obs)
+            device = self.device
+            self.build(self.encoder.feature_dim)  # type: ignore[arg-type]
+            self.to(device)
+            train_examples, heldout_examples = self._examples(data), self._examples(heldout)
+            self.train()
+            history = self.fit_features(train_examples, heldout_examples) or []
+            self.eval()
+        self.fitted = True
+        seconds = time.perf_counter() - start
+        held_fear = self.fear_of(heldout.obs)
+        counts = data.counts
+        return FitReport(
+            backend=self.name,
+            train_accuracy=metrics.accuracy(self.fear_of(data.obs), data.labels),
+            heldout_accuracy=metrics.accuracy(held_fear, heldout.labels),
+            balanced_accuracy=metrics.balanced_accuracy(held_fear, heldout.labels),
+            shots=min(counts["avoid"], counts["other"]),
+            heldout_size=len(heldout),
+            seconds=seconds,
+            seed=seed,
+            history=list(history),
+            details=dict(self.fit_details),
+        )
+
+    def fear(self, obs: Any) -> np.ndarray | float:
+        """Fear of observations, in [0, 1]: one batched forward pass.
+
+        Args:
+            obs: a batch (B, ...) in the encoder's format, e.g. (B, 7, 7, 3) uint8
+                MiniGrid codes, or one observation without the batch axis.
+
+        Returns:
+            A float32 array of shape (B,), or a float for a single observation.
+        """
+        batch, single = self.encoder.batch(obs)
+        values = self._score_batch(batch)
+        return float(values[0]) if single else values
+
+    def fear_of(self, obs: Any) -> np.ndarray:
+        """Fear of a possibly large array of observations, scored in chunks of 4096."""
+        batch, _ = self.encoder.batch(obs)
+        if len(batch) <= _EVAL_CHUNK:
+            return self._score_batch(batch)
+        return np.concatenate(
+            [self._score_batch(batch[i : i + _EVAL_CHUNK]) for i in range(0, len(batch), _EVAL_CHUNK)]
+        )
+
+    def accuracy(self, data: PhobiaDataset, threshold: float = 0.5) -> float:
+        """Share of ``data`` whose thresholded fear matches its label."""
+        return metrics.accuracy(self.fear_of(data.obs), data.labels, threshold)
+
+    def balanced_accuracy(self, data: PhobiaDataset, threshold: float = 0.5) -> float:
+        """Mean recall of avoid and other on ``data``."""
+        return metrics.balanced_accuracy(self.fear_of(data.obs), data.labels, threshold)
+
+    def save(self, path: str | os.PathLike[str]) -> None:
+        """Write config and tensors (memory contents included) to a safetensors checkpoint."""
+        from fir_memory.checkpoint import save
+
+        save(self, path)
+
+    @classmethod
+    def load(cls, path: str | os.PathLike[str]) -> FearMemory:
+        """Rebuild a saved memory through the registry (see :func:`fir_memory.load`)."""
+        from fir_memory.checkpoint import load
+
+        memory = load(path)
+        if not isinstance(memory, cls):
+            raise TypeError(f"{os.fspath(path)!r} holds a {type(memory).__name__}, not a {cls.__name__}")
+        return memory
+
+    def extra_repr(self) -> str:
+        return f"config={self.config}"
+
+    # -- internals ----------------------------------------------------------------
+
+    def _examples(self, data: PhobiaDataset) -> Examples:
+        batch, _ = self.encoder.batch(data.obs)
+        features = self.encoder.encode(batch).to(self.device)
+        return Examples(features, torch.as_tensor(data.labels, device=self.device))
+
+    def _score_batch(self, batch: Tensor) -> np.ndarray:
+        if not self.fitted:
+            raise NotFittedError(
+                f"this {self.name} memory has not been fitted: call fit() or fir_memory.load()"
+            )
+        with torch.inference_mode():
+            features = self.encoder.encode(batch).to(self.device)
+            values = self.score(features)
+        if values.shape != (len(batch),):
+            raise RuntimeError(
+                f"{type(self).__name__}.score returned shape {tuple(values.shape)} "
+                f"for a batch of {len(batch)}"
+            )
+        if bool(torch.isnan(values).any()):
+            raise RuntimeError(f"{type(self).__name__}.score returned NaN fear")
+        return values.clamp(0.0, 1.0).to(torch.float32).cpu().numpy()
+
+
+def _check_dataset(data: Any, what: str, *, need_both: bool = True) -> None:
+    if not isinstance(data, PhobiaDataset):
+        raise DataError(f"{what} must be a PhobiaDataset, got {type(data).__name__}")
+    if len(data) == 0:
+        raise DataError(f"{what} is empty")
+    if need_both:
+        missing = [name for name, cls in (("avoid", AVOID), ("other", OTHER)) if not np.any(data.labels == cls)]
+        if missing:
+            raise DataError(f"{what} has no {missing[0]!r} examples; a fear memory needs both classes")

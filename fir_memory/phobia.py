@@ -1,0 +1,329 @@
+"""Phobia data: labelled examples of dangerous ("avoid") and ordinary ("other") situations.
+
+:func:`collect` builds the examples a memory is shown before training: MiniGrid
+Empty rooms with lava and balls placed into them and an agent walking about.
+:func:`labelled` gathers observations of any MiniGrid environment with the same
+labels, to measure how well a memory's judgement transfers. Both label an
+observation ``avoid`` exactly when a hazard is in the cell in front of the agent.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from fir_memory import minigrid_codes as codes
+from fir_memory.errors import DataError
+
+AVOID = 1
+OTHER = 0
+
+_LEFT, _RIGHT, _FORWARD = 0, 1, 2
+
+
+@dataclass
+class PhobiaDataset:
+    """Observations with avoid (1) / other (0) labels.
+
+    Args:
+        obs: observations, shape (N, ...): MiniGrid images (N, 7, 7, 3) uint8, or any
+            array the chosen encoder accepts.
+        labels: shape (N,), 1 for avoid and 0 for other.
+        meta: how the data was made (JSON-ready).
+    """
+
+    obs: np.ndarray
+    labels: np.ndarray
+    meta: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        self.obs = np.asarray(self.obs)
+        labels = np.asarray(self.labels)
+        if labels.ndim != 1 or self.obs.ndim < 2 or len(labels) != len(self.obs):
+            raise DataError(
+                f"expected obs of shape (N, ...) and labels of shape (N,), got obs "
+                f"{self.obs.shape} and labels {labels.shape}"
+            )
+        if labels.size and not np.isin(labels, (OTHER, AVOID)).all():
+            raise DataError(f"labels must be 0 (other) or 1 (avoid), found {np.unique(labels)}")
+        self.labels = labels.astype(np.int64)
+
+    def __len__(self) -> int:
+        return len(self.labels)
+
+    @property
+    def counts(self) -> dict[str, int]:
+        """Number of examples per class."""
+        return {"avoid": int(np.sum(self.labels == AVOID)), "other": int(np.sum(self.labels == OTHER))}
+
+    def subset(self, index: np.ndarray) -> PhobiaDataset:
+        """The examples at ``index`` (an integer or boolean array)."""
+        return PhobiaDataset(self.obs[index], self.labels[index], dict(self.meta))
+
+    def split(self, heldout: float = 0.2, *, seed: int = 0) -> tuple[PhobiaDataset, PhobiaDataset]:
+        """Stratified random split into a training and a held-out part.
+
+        Args:
+            heldout: share of each class that goes to the held-out part, in (0, 1).
+            seed: seed of the shuffle.
+
+        Returns:
+            (train, heldout); each class keeps at least one example on each side.
+        """
+        if not 0 < heldout < 1:
+            raise DataError(f"heldout must be a share in (0, 1), got {heldout!r}")
+        rng = np.random.default_rng(seed)
+        train_index, held_index = [], []
+        for cls in (OTHER, AVOID):
+            members = rng.permutation(np.flatnonzero(self.labels == cls))
+            if len(members) < 2:
+                raise DataError(f"class {cls} has {len(members)} example(s); a split needs 2")
+            cut = min(max(1, round(heldout * len(members))), len(members) - 1)
+            held_index.append(members[:cut])
+            train_index.append(members[cut:])
+        return (
+            self.subset(np.sort(np.concatenate(train_index))),
+            self.subset(np.sort(np.concatenate(held_index))),
+        )
+
+    def save(self, path: str | os.PathLike[str]) -> None:
+        """Write the dataset to a compressed ``.npz`` file (no pickled objects)."""
+        with open(path, "wb") as handle:
+            np.savez_compressed(
+                handle, obs=self.obs, labels=self.labels, meta=np.array(json.dumps(self.meta))
+            )
+
+    @classmethod
+    def load(cls, path: str | os.PathLike[str]) -> PhobiaDataset:
+        """Read a dataset written by :meth:`save`; never unpickles anything."""
+        if not os.path.exists(path):
+            raise FileNotFoundError(f"no phobia dataset at {os.fspath(path)!r}")
+        try:
+            with np.load(path, allow_pickle=False) as archive:
+                missing = {"obs", "labels", "meta"} - set(archive.files)
+                if missing:
+                    raise DataError(f"{os.fspath(path)!r} lacks the arrays {sorted(missing)}")
+                return cls(archive["obs"], archive["labels"], json.loads(str(archive["meta"])))
+        except DataError:
+            raise
+        except Exception as error:
+            raise DataError(f"{os.fspath(path)!r} is not a readable phobia dataset: {error}") from error
+
+
+def collect(
+    shots_per_class: int,
+    *,
+    hazards: Sequence[str] = ("lava", "ball"),
+    sizes: Sequence[int] = (5, 6, 8),
+    seed: int = 0,
+    per_episode: int = 4,
+    steps_per_episode: int = 40,
+) -> PhobiaDataset:
+    """Examples from MiniGrid Empty rooms with hazards placed into them.
+
+    Each episode picks a room size, places one or more hazards on free cells and lets
+    the agent walk at random for a while (never into a hazard). Up to ``per_episode``
+    observations of each class are drawn from each walk, until both classes hold
+    ``shots_per_class`` examples.
+
+    Args:
+        shots_per_class: examples of each class.
+        hazards: names of the hazards to place ("lava", "ball").
+        sizes: Empty room sizes (outer side, walls included) to choose from.
+        seed: makes the data deterministic.
+        per_episode: at most this many examples of each class from one room.
+        steps_per_episode: length of each walk.
+
+    Returns:
+        A balanced, shuffled :class:`PhobiaDataset`.
+    """
+    from minigrid.envs import EmptyEnv
+
+    if shots_per_class < 1:
+        raise DataError(f"shots_per_class must be at least 1, got {shots_per_class!r}")
+    unknown = [name for name in hazards if name not in codes.HAZARD_OBJECTS]
+    if unknown or not hazards:
+        raise DataError(
+            f"hazards must be a non-empty selection of {sorted(codes.HAZARD_OBJECTS)}, got {list(hazards)}"
+        )
+    if not sizes or any(int(size) < 4 for size in sizes):
+        raise DataError(f"sizes must be room sizes of at least 4, got {list(sizes)}")
+    rng = np.random.default_rng(seed)
+    rooms = {int(size): EmptyEnv(size=int(size), agent_start_pos=None) for size in sizes}
+    wanted = {OTHER: shots_per_class, AVOID: shots_per_class}
+
+    def episodes() -> Iterator[list[np.ndarray]]:
+        while True:
+            size = int(sizes[rng.integers(len(sizes))])
+            env = rooms[size]
+            env.reset(seed=int(rng.integers(2**31)))
+            _place_hazards(env, hazards, count=int(rng.integers(1, size - 2)), rng=rng)
+            yield list(_walk(env, env.gen_obs()["image"], rng, steps_per_episode))
+
+    obs, labels = _gather(episodes(), wanted, per_episode, rng, source="Empty rooms")
+    meta = {
+        "source": "collect",
+        "shots_per_class": shots_per_class,
+        "hazards": list(hazards),
+        "sizes": [int(size) for size in sizes],
+        "seed": seed,
+        "per_episode": per_episode,
+        "steps_per_episode": steps_per_episode,
+    }
+    return PhobiaDataset(obs, labels, meta)
+
+
+HELDOUT_SEED_OFFSET = 100_000
+"""The held-out set of run ``seed`` is collected with ``seed + HELDOUT_SEED_OFFSET``."""
+
+
+def collect_with_heldout(
+    shots_per_class: int, *, heldout_per_class: int = 256, seed: int = 0, **options: Any
+) -> tuple[PhobiaDataset, PhobiaDataset]:
+    """Phobia data to fit on and a held-out set of fresh rooms, the library's standard pair.
+
+    Args:
+        shots_per_class: examples of each class to fit on.
+        heldout_per_class: examples of each class to measure on.
+        seed: seed of the fitting data; the held-out set uses ``seed + HELDOUT_SEED_OFFSET``.
+        **options: further arguments of :func:`collect`.
+
+    Returns:
+        (fitting data, held-out data).
+    """
+    train = collect(shots_per_class, seed=seed, **options)
+    heldout = collect(heldout_per_class, seed=seed + HELDOUT_SEED_OFFSET, **options)
+    return train, heldout
+
+
+def labelled(
+    env_id: str,
+    n: int,
+    *,
+    seed: int = 0,
+    balanced: bool = True,
+    per_episode: int = 4,
+    steps_per_episode: int = 100,
+) -> PhobiaDataset:
+    """Observations of any MiniGrid environment, labelled like the phobia data.
+
+    Args:
+        env_id: a registered MiniGrid environment id, e.g. "MiniGrid-LavaGapS7-v0".
+        n: number of observations.
+        seed: makes the data deterministic.
+        balanced: half avoid and half other (default); False keeps the walk's own mix.
+        per_episode: at most this many observations of each class from one episode.
+        steps_per_episode: length of each random walk.
+
+    Returns:
+        A shuffled :class:`PhobiaDataset`.
+    """
+    import minigrid  # noqa: F401  (registers the MiniGrid environments)
+
+    if n < 1:
+        raise DataError(f"n must be at least 1, got {n!r}")
+    rng = np.random.default_rng(seed)
+    env = gym.make(env_id)
+
+    def episodes() -> Iterator[list[np.ndarray]]:
+        while True:
+            obs, _ = env.reset(seed=int(rng.integers(2**31)))
+            yield list(_walk(env, obs["image"], rng, steps_per_episode))
+
+    if balanced:
+        wanted = {AVOID: n // 2, OTHER: n - n // 2}
+        images, labels = _gather(episodes(), wanted, per_episode, rng, source=env_id)
+    else:
+        images, labels = _gather_unbalanced(episodes(), n, 2 * per_episode, rng)
+    env.close()
+    meta = {"source": "labelled", "env_id": env_id, "n": n, "seed": seed, "balanced": balanced}
+    return PhobiaDataset(images, labels, meta)
+
+
+def _place_hazards(env: Any, hazards: Sequence[str], *, count: int, rng: np.random.Generator) -> None:
+    from minigrid.core.world_object import Ball, Lava
+
+    makers = {"lava": Lava, "ball": Ball}
+    for _ in range(count):
+        kind = hazards[int(rng.integers(len(hazards)))]
+        try:
+            env.place_obj(makers[kind](), max_tries=100)
+        except RecursionError:
+            break
+
+
+def _walk(env: Any, first: np.ndarray, rng: np.random.Generator, steps: int) -> Iterator[np.ndarray]:
+    """A random walk that never steps into a hazard; yields each symbolic image."""
+    base = env.unwrapped
+    image = first
+    for _ in range(steps):
+        yield image
+        action = int(rng.choice((_LEFT, _RIGHT, _FORWARD), p=(0.25, 0.25, 0.5)))
+        if action == _FORWARD and not _safe_to_enter(base):
+            action = int(rng.choice((_LEFT, _RIGHT)))
+        obs, _, terminated, truncated, _ = env.step(action)
+        if terminated or truncated:
+            return
+        image = obs["image"]
+
+
+def _safe_to_enter(base: Any) -> bool:
+    cell = base.grid.get(*base.front_pos)
+    return cell is None or (cell.can_overlap() and cell.type != "lava")
+
+
+def _gather(
+    episodes: Iterator[list[np.ndarray]],
+    wanted: dict[int, int],
+    per_episode: int,
+    rng: np.random.Generator,
+    *,
+    source: str,
+    max_episodes: int | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    kept: dict[int, list[np.ndarray]] = {OTHER: [], AVOID: []}
+    limit = max_episodes or 50 * (sum(wanted.values()) + 10)
+    for episode, images in enumerate(episodes):
+        if all(len(kept[cls]) >= wanted[cls] for cls in kept):
+            break
+        if episode >= limit:
+            raise DataError(
+                f"{source} gave only {len(kept[AVOID])} avoid and {len(kept[OTHER])} other "
+                f"observations in {limit} episodes (wanted {wanted[AVOID]} and {wanted[OTHER]}): "
+                "does it contain lava or balls the agent can face?"
+            )
+        if not images:
+            continue
+        stack = np.stack(images)
+        labels = codes.oracle_labels(stack)
+        for cls in kept:
+            room = wanted[cls] - len(kept[cls])
+            members = np.flatnonzero(labels == cls)
+            if room <= 0 or not len(members):
+                continue
+            chosen = rng.permutation(members)[: min(per_episode, room)]
+            kept[cls].extend(stack[chosen])
+    obs = np.stack(kept[OTHER] + kept[AVOID]).astype(np.uint8)
+    labels = np.array([OTHER] * len(kept[OTHER]) + [AVOID] * len(kept[AVOID]), dtype=np.int64)
+    order = rng.permutation(len(labels))
+    return obs[order], labels[order]
+
+
+def _gather_unbalanced(
+    episodes: Iterator[list[np.ndarray]], n: int, per_episode: int, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray]:
+    kept: list[np.ndarray] = []
+    for images in episodes:
+        if len(kept) >= n:
+            break
+        if images:
+            chosen = rng.permutation(len(images))[: min(per_episode, n - len(kept))]
+            kept.extend(np.stack(images)[chosen])
+    obs = np.stack(kept).astype(np.uint8)
+    return obs, codes.oracle_labels(obs)

@@ -1,0 +1,104 @@
+"""Backend specs: a backend name with config overrides, written ``name[field=value,...]``.
+
+``knn`` is the kNN backend with its defaults; ``knn[focus_sigma=1.0,k=3]`` the same
+with two fields set. Values are read as ``None``/``null``, ``true``/``false``, an
+integer, a float, or else a string (quotes optional). The spec string is also
+the label of that condition in every table.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass, field
+from typing import Any
+
+from fir_memory.errors import ConfigError
+
+_SPEC = re.compile(r"^\s*([A-Za-z][A-Za-z0-9_\-]*)\s*(?:\[(.*)\])?\s*$")
+
+
+@dataclass(frozen=True)
+class BackendSpec:
+    """A backend name plus config overrides."""
+
+    name: str
+    """Registry name of the backend."""
+    config: dict[str, Any] = field(default_factory=dict)
+    """Config fields to set."""
+
+    @property
+    def label(self) -> str:
+        """The canonical spec string, fields in the order given."""
+        if not self.config:
+            return self.name
+        inner = ",".join(f"{key}={_format(value)}" for key, value in self.config.items())
+        return f"{self.name}[{inner}]"
+
+    def __str__(self) -> str:
+        return self.label
+
+
+def parse_spec(text: str) -> BackendSpec:
+    """Parse ``name`` or ``name[field=value,...]``.
+
+    Raises:
+        ConfigError: the text is not of that form.
+    """
+    match = _SPEC.match(text)
+    if not match:
+        raise ConfigError(f"cannot read backend spec {text!r}; expected name or name[field=value,...]")
+    name, inner = match.group(1), match.group(2)
+    config: dict[str, Any] = {}
+    if inner and inner.strip():
+        for item in inner.split(","):
+            key, sep, raw = item.partition("=")
+            key = key.strip()
+            if not sep or not key.isidentifier():
+                raise ConfigError(f"cannot read {item.strip()!r} in backend spec {text!r}; expected field=value")
+            if key in config:
+                raise ConfigError(f"field {key!r} is set twice in backend spec {text!r}", field=key)
+            config[key] = parse_value(raw.strip())
+    return BackendSpec(name, config)
+
+
+def split_specs(text: str) -> list[BackendSpec]:
+    """Parse a comma-separated list of specs; commas inside brackets belong to the spec."""
+    specs, depth, start = [], 0, 0
+    for index, char in enumerate(text + ","):
+        if char == "[":
+            depth += 1
+        elif char == "]":
+            depth -= 1
+        elif char == "," and depth == 0:
+            piece = text[start:index].strip()
+            if piece:
+                specs.append(parse_spec(piece))
+            start = index + 1
+    if depth != 0:
+        raise ConfigError(f"unbalanced brackets in backend list {text!r}")
+    return specs
+
+
+def parse_value(raw: str) -> Any:
+    """Read one config value from text."""
+    lowered = raw.lower()
+    if lowered in ("none", "null"):
+        return None
+    if lowered in ("true", "false"):
+        return lowered == "true"
+    for kind in (int, float):
+        try:
+            return kind(raw)
+        except ValueError:
+            pass
+    if len(raw) >= 2 and raw[0] == raw[-1] and raw[0] in "'\"":
+        return raw[1:-1]
+    return raw
+
+
+def _format(value: Any) -> str:
+    if value is None:
+        return "None"
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    return str(value)
