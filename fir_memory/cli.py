@@ -27,7 +27,10 @@ def format_table(headers: Sequence[str], rows: Sequence[Sequence[object]]) -> st
     """A plain-text table with columns padded to their widest cell."""
     cells = [[str(h) for h in headers]] + [[str(c) for c in row] for row in rows]
     widths = [max(len(row[i]) for row in cells) for i in range(len(headers))]
-    lines = ["  ".join(cell.ljust(width) for cell, width in zip(row, widths, strict=True)).rstrip() for row in cells]
+    lines = [
+        "  ".join(cell.ljust(width) for cell, width in zip(row, widths, strict=True)).rstrip()
+        for row in cells
+    ]
     lines.insert(1, "  ".join("-" * width for width in widths))
     return "\n".join(lines)
 
@@ -115,7 +118,11 @@ def _cmd_score(args: argparse.Namespace) -> int:
 
 
 def _cmd_compare(args: argparse.Namespace) -> int:
-    specs = split_specs(args.backends) if args.backends else [parse_spec(n) for n in sorted({i.name for i in list_backends()})]
+    specs = (
+        split_specs(args.backends)
+        if args.backends
+        else [parse_spec(n) for n in sorted({i.name for i in list_backends()})]
+    )
     envs = args.envs.split(",") if args.envs else list(TRANSFER_ENVS)
     train, heldout = collect_with_heldout(args.shots, heldout_per_class=args.heldout_shots, seed=args.seed)
     transfer = {env: labelled(env, args.n, seed=args.seed) for env in envs}
@@ -145,19 +152,37 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="fir-memory", description=__doc__)
     commands = parser.add_subparsers(dest="command", required=True)
 
-    backends = commands.add_parser("backends", help="list installed backends", description="List installed backends without importing them.")
-    backends.add_argument("--check", action="store_true", help="import each backend and show whether it works")
+    backends = commands.add_parser(
+        "backends",
+        help="list installed backends",
+        description="List installed backends without importing them.",
+    )
+    backends.add_argument(
+        "--check", action="store_true", help="import each backend and show whether it works"
+    )
     backends.set_defaults(run=_cmd_backends)
 
-    collecting = commands.add_parser("collect", help="collect phobia data to .npz", description="Collect phobia data from Empty rooms with hazards.")
+    collecting = commands.add_parser(
+        "collect",
+        help="collect phobia data to .npz",
+        description="Collect phobia data from Empty rooms with hazards.",
+    )
     collecting.add_argument("output", help="destination .npz file")
     collecting.add_argument("--shots", type=int, default=64, help="examples per class (default 64)")
-    collecting.add_argument("--hazards", default="lava,ball", help="comma-separated hazards (default lava,ball)")
-    collecting.add_argument("--sizes", default="5,6,8", help="comma-separated Empty room sizes (default 5,6,8)")
+    collecting.add_argument(
+        "--hazards", default="lava,ball", help="comma-separated hazards (default lava,ball)"
+    )
+    collecting.add_argument(
+        "--sizes", default="5,6,8", help="comma-separated Empty room sizes (default 5,6,8)"
+    )
     collecting.add_argument("--seed", type=int, default=0, help="data seed (default 0)")
     collecting.set_defaults(run=_cmd_collect)
 
-    fitting = commands.add_parser("fit", help="fit a backend on phobia data, save a checkpoint", description="Fit a backend on a phobia dataset and save it.")
+    fitting = commands.add_parser(
+        "fit",
+        help="fit a backend on phobia data, save a checkpoint",
+        description="Fit a backend on a phobia dataset and save it.",
+    )
     fitting.add_argument("backend", help="backend spec, e.g. knn or 'knn[k=3,focus_sigma=1.0]'")
     fitting.add_argument("data", help="phobia dataset (.npz from 'collect')")
     fitting.add_argument("-o", "--output", required=True, help="checkpoint to write (.safetensors)")
@@ -165,24 +190,47 @@ def build_parser() -> argparse.ArgumentParser:
     held = fitting.add_mutually_exclusive_group()
     held.add_argument("--heldout", help="held-out phobia dataset (.npz); default: hold out 20%% of the data")
     held.add_argument("--heldout-seed", type=int, help="collect a fresh held-out set with this seed instead")
-    fitting.add_argument("--heldout-shots", type=int, default=256, help="per class, with --heldout-seed (default 256)")
+    fitting.add_argument(
+        "--heldout-shots", type=int, default=256, help="per class, with --heldout-seed (default 256)"
+    )
     fitting.add_argument("--json", action="store_true", help="print the report as JSON")
     fitting.set_defaults(run=_cmd_fit)
 
-    scoring = commands.add_parser("score", help="accuracy of a checkpoint on an environment", description="Score a saved memory on labelled observations of a MiniGrid environment.")
+    scoring = commands.add_parser(
+        "score",
+        help="accuracy of a checkpoint on an environment",
+        description="Score a saved memory on labelled observations of a MiniGrid environment.",
+    )
     scoring.add_argument("checkpoint", help="checkpoint written by 'fit'")
     scoring.add_argument("env", help="MiniGrid environment id, e.g. MiniGrid-LavaGapS7-v0")
-    scoring.add_argument("--n", type=int, default=1000, help="labelled observations, half of each class (default 1000)")
+    scoring.add_argument(
+        "--n", type=int, default=1000, help="labelled observations, half of each class (default 1000)"
+    )
     scoring.add_argument("--seed", type=int, default=0, help="seed of the observations (default 0)")
-    scoring.add_argument("--threshold", type=float, default=0.5, help="fear at or above it predicts avoid (default 0.5)")
+    scoring.add_argument(
+        "--threshold", type=float, default=0.5, help="fear at or above it predicts avoid (default 0.5)"
+    )
     scoring.set_defaults(run=_cmd_score)
 
-    comparing = commands.add_parser("compare", help="accuracy table of several backends", description="Fit backends on the same phobia data and tabulate their accuracy on Empty rooms and the transfer environments.")
+    comparing = commands.add_parser(
+        "compare",
+        help="accuracy table of several backends",
+        description=(
+            "Fit backends on the same phobia data and tabulate their accuracy on Empty rooms "
+            "and the transfer environments."
+        ),
+    )
     comparing.add_argument("--backends", help="comma-separated specs (default: every installed backend)")
-    comparing.add_argument("--envs", help="comma-separated environment ids (default: the four transfer environments)")
+    comparing.add_argument(
+        "--envs", help="comma-separated environment ids (default: the four transfer environments)"
+    )
     comparing.add_argument("--shots", type=int, default=64, help="examples per class to fit on (default 64)")
-    comparing.add_argument("--heldout-shots", type=int, default=256, help="held-out examples per class (default 256)")
-    comparing.add_argument("--n", type=int, default=1000, help="labelled observations per environment (default 1000)")
+    comparing.add_argument(
+        "--heldout-shots", type=int, default=256, help="held-out examples per class (default 256)"
+    )
+    comparing.add_argument(
+        "--n", type=int, default=1000, help="labelled observations per environment (default 1000)"
+    )
     comparing.add_argument("--seed", type=int, default=0, help="seed of data and fits (default 0)")
     comparing.set_defaults(run=_cmd_compare)
     return parser

@@ -27,7 +27,7 @@ class MemoryConfig:
     encoder: Literal["minigrid", "vector"] = "minigrid"
     """Observation encoder: "minigrid" (symbolic (7, 7, 3) image codes) or "vector" (float vectors)."""
     focus_sigma: float | None = None
-    """MiniGrid only: weight each cell by exp(-d / focus_sigma), d its distance to the cell in front; None is off."""
+    """MiniGrid only: weight cells by exp(-d / focus_sigma), d their distance to the front cell; None: off."""
     channels: Literal["object", "all"] = "object"
     """MiniGrid only: one-hot of the object code alone (539 features) or of object, colour and state (980)."""
 
@@ -76,9 +76,7 @@ def require(config: MemoryConfig, field: str, ok: bool, expected: str) -> None:
     """
     if not ok:
         value = getattr(config, field)
-        raise ConfigError(
-            f"{type(config).__name__}.{field} must be {expected}, got {value!r}", field=field
-        )
+        raise ConfigError(f"{type(config).__name__}.{field} must be {expected}, got {value!r}", field=field)
 
 
 def check_field_types(config: MemoryConfig) -> None:

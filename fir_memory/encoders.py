@@ -47,14 +47,14 @@ class Encoder(ABC):
     def encode(self, batch: Tensor) -> Tensor:
         """Features of a validated batch, shape (B, feature_dim), float32."""
 
-    def fit(self, obs: Any) -> None:
+    def fit(self, obs: Any) -> None:  # noqa: B027  (optional hook)
         """Learn what the encoder needs from training observations (nothing by default)."""
 
     def state(self) -> dict[str, Any]:
         """What a checkpoint must hold to rebuild this encoder (JSON-ready)."""
         return {"feature_dim": self.feature_dim}
 
-    def load_state(self, state: dict[str, Any]) -> None:
+    def load_state(self, state: dict[str, Any]) -> None:  # noqa: B027  (optional hook)
         """Restore what :meth:`state` returned."""
 
 
@@ -144,8 +144,7 @@ class MiniGridEncoder(Encoder):
             if low < 0 or high >= limits[channel]:
                 name = ("object", "colour", "state")[channel]
                 raise ObservationError(
-                    f"{name} codes must lie in [0, {limits[channel] - 1}], found values in "
-                    f"[{low}, {high}]"
+                    f"{name} codes must lie in [0, {limits[channel] - 1}], found values in [{low}, {high}]"
                 )
 
     def encode(self, batch: Tensor) -> Tensor:
@@ -207,7 +206,7 @@ class VectorEncoder(Encoder):
     def encode(self, batch: Tensor) -> Tensor:
         return batch.to(torch.float32)
 
-    def fit(self, obs: Any) -> None:
+    def fit(self, obs: Any) -> None:  # noqa: B027  (optional hook)
         if self.feature_dim is None:
             tensor, _ = self.batch(obs)
             self.feature_dim = int(tensor.shape[1])

@@ -108,8 +108,7 @@ class FearMemory(nn.Module, ABC, Generic[ConfigT]):
             config = self.config_class()  # type: ignore[assignment]
         if not isinstance(config, self.config_class):
             raise ConfigError(
-                f"{type(self).__name__} takes a {self.config_class.__name__}, "
-                f"got {type(config).__name__}"
+                f"{type(self).__name__} takes a {self.config_class.__name__}, got {type(config).__name__}"
             )
         self.config: ConfigT = config  # type: ignore[assignment]
         self.encoder: Encoder = make_encoder(config)
@@ -299,6 +298,8 @@ def _check_dataset(data: Any, what: str, *, need_both: bool = True) -> None:
     if len(data) == 0:
         raise DataError(f"{what} is empty")
     if need_both:
-        missing = [name for name, cls in (("avoid", AVOID), ("other", OTHER)) if not np.any(data.labels == cls)]
+        missing = [
+            name for name, cls in (("avoid", AVOID), ("other", OTHER)) if not np.any(data.labels == cls)
+        ]
         if missing:
             raise DataError(f"{what} has no {missing[0]!r} examples; a fear memory needs both classes")

@@ -39,9 +39,7 @@ def balanced_accuracy(fear: np.ndarray, labels: np.ndarray, threshold: float = 0
     fear, labels = _check(fear, labels)
     predicted = fear >= threshold
     recalls = [
-        float(np.mean(predicted[labels == cls] == bool(cls)))
-        for cls in (0, 1)
-        if np.any(labels == cls)
+        float(np.mean(predicted[labels == cls] == bool(cls))) for cls in (0, 1) if np.any(labels == cls)
     ]
     return float(np.mean(recalls)) if recalls else float("nan")
 

@@ -84,7 +84,9 @@ def backend_names() -> list[str]:
 
 
 @overload
-def register_backend(name: str, cls: None = None, *, override: bool = False) -> Callable[[MemoryT], MemoryT]: ...
+def register_backend(
+    name: str, cls: None = None, *, override: bool = False
+) -> Callable[[MemoryT], MemoryT]: ...
 @overload
 def register_backend(name: str, cls: MemoryT, *, override: bool = False) -> MemoryT: ...
 def register_backend(name: str, cls: Any = None, *, override: bool = False) -> Any:
@@ -142,9 +144,7 @@ def backend_class(name: str) -> type[FearMemory]:
         raise UnknownBackendError(_unknown_message(name))
     if len(candidates) > 1:
         claimants = " and ".join(f"{info.distribution} ({info.value})" for info, _ in candidates)
-        raise DuplicateBackendError(
-            f"backend {name!r} is declared by {claimants}; uninstall one of them"
-        )
+        raise DuplicateBackendError(f"backend {name!r} is declared by {claimants}; uninstall one of them")
     info, point = candidates[0]
     try:
         cls = point.load()

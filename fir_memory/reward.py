@@ -55,7 +55,9 @@ class FearShaping:
         ]
         for name, ok, expected in checks:
             if not ok:
-                raise ConfigError(f"fear reward {name} must be {expected}, got {getattr(self, name)!r}", field=name)
+                raise ConfigError(
+                    f"fear reward {name} must be {expected}, got {getattr(self, name)!r}", field=name
+                )
 
     def gate(self, fear: np.ndarray | float) -> np.ndarray:
         """``g(f) = max(0, f - tau) / (1 - tau)``."""

@@ -54,7 +54,9 @@ def parse_spec(text: str) -> BackendSpec:
             key, sep, raw = item.partition("=")
             key = key.strip()
             if not sep or not key.isidentifier():
-                raise ConfigError(f"cannot read {item.strip()!r} in backend spec {text!r}; expected field=value")
+                raise ConfigError(
+                    f"cannot read {item.strip()!r} in backend spec {text!r}; expected field=value"
+                )
             if key in config:
                 raise ConfigError(f"field {key!r} is set twice in backend spec {text!r}", field=key)
             config[key] = parse_value(raw.strip())

@@ -13,9 +13,7 @@ try:
     from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
     from stable_baselines3.common.vec_env.base_vec_env import VecEnvStepReturn
 except ImportError as error:  # pragma: no cover - exercised only without the extra
-    raise ImportError(
-        "VecFearReward needs stable-baselines3: pip install 'fir-memory[sb3]'"
-    ) from error
+    raise ImportError("VecFearReward needs stable-baselines3: pip install 'fir-memory[sb3]'") from error
 
 
 class VecFearReward(VecEnvWrapper):

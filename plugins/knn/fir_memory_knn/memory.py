@@ -22,10 +22,11 @@ from dataclasses import dataclass
 from typing import Literal
 
 import torch
+from torch import Tensor
+
 from fir_memory import FearMemory, MemoryConfig
 from fir_memory.config import require
 from fir_memory.memory import Examples
-from torch import Tensor
 
 
 @dataclass
