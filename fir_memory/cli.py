@@ -77,6 +77,7 @@ def _cmd_collect(args: argparse.Namespace) -> int:
 
 def _cmd_fit(args: argparse.Namespace) -> int:
     spec = parse_spec(args.backend)
+    memory = create(spec.name, **spec.config)
     data = PhobiaDataset.load(args.data)
     heldout = None
     if args.heldout:
@@ -89,7 +90,6 @@ def _cmd_fit(args: argparse.Namespace) -> int:
             sizes=tuple(meta.get("sizes", (5, 6, 8))),
             seed=args.heldout_seed,
         )
-    memory = create(spec.name, **spec.config)
     report = memory.fit(data, seed=args.seed, heldout=heldout)
     memory.save(args.output)
     if args.json:

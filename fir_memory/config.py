@@ -127,4 +127,7 @@ def _describe(hint: Any) -> str:
         return "one of " + ", ".join(repr(choice) for choice in typing.get_args(hint))
     if hint is type(None):
         return "None"
-    return f"a {getattr(hint, '__name__', hint)}"
+    return _NAMES.get(hint, f"a {getattr(hint, '__name__', hint)}")
+
+
+_NAMES = {int: "an integer", float: "a number", bool: "true or false", str: "a string"}

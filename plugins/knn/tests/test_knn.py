@@ -1,0 +1,120 @@
+"""The kNN fear memory: exactness of the vote, accuracy on phobia data, checkpoints."""
+
+import numpy as np
+import pytest
+import torch
+
+import fir_memory
+from fir_memory import ConfigError, PhobiaDataset
+from fir_memory.phobia import collect_with_heldout, labelled
+from fir_memory_knn import KNNMemory
+
+
+@pytest.fixture(scope="module")
+def phobia_pair():
+    return collect_with_heldout(64, seed=0)
+
+
+def vector_memory(keys, labels, **config):
+    memory = fir_memory.create("knn", encoder="vector", **config)
+    data = PhobiaDataset(np.asarray(keys, dtype=np.float32), np.asarray(labels))
+    memory.fit(data, heldout=data)
+    return memory
+
+
+def test_the_vote_matches_a_hand_computation():
+    keys = [[0.0, 0.0], [1.0, 0.0], [0.0, 2.0], [5.0, 5.0]]
+    memory = vector_memory(keys, [1, 0, 1, 0], k=3, delta=0.5)
+    query = np.array([0.0, 0.5])
+    squared = np.array([0.25, 1.25, 2.25])  # the three nearest: keys 0, 1, 2
+    weights = 1 / (squared + 0.5)
+    expected = (weights[0] + weights[2]) / weights.sum()
+    assert memory.fear(query) == pytest.approx(expected, rel=1e-6)
+
+
+@pytest.mark.parametrize(
+    ("kernel", "expected"),
+    [
+        ("uniform", 2 / 3),
+        ("gaussian", (np.exp(-0.25) + np.exp(-2.25)) / np.exp(-np.array([0.25, 1.25, 2.25])).sum()),
+    ],
+)
+def test_other_kernels(kernel, expected):
+    memory = vector_memory([[0.0, 0.0], [1.0, 0.0], [0.0, 2.0], [5.0, 5.0]], [1, 0, 1, 0], k=3, kernel=kernel)
+    assert memory.fear(np.array([0.0, 0.5])) == pytest.approx(expected, rel=1e-6)
+
+
+def test_cosine_metric_ignores_length():
+    memory = vector_memory([[1.0, 0.0], [0.0, 1.0]], [1, 0], k=1, metric="cosine")
+    assert memory.fear(np.array([10.0, 0.1])) == pytest.approx(1.0)
+    assert memory.fear(np.array([0.1, 10.0])) == pytest.approx(0.0)
+
+
+def test_k_larger_than_the_memory_uses_every_example():
+    memory = vector_memory([[0.0], [1.0]], [1, 0], k=50, kernel="uniform")
+    assert memory.fear(np.array([0.2])) == pytest.approx(0.5)
+
+
+def test_a_batch_is_scored_like_its_rows(phobia_pair):
+    data, heldout = phobia_pair
+    memory = fir_memory.create("knn")
+    memory.fit(data, heldout=heldout)
+    batch = memory.fear(heldout.obs[:32])
+    rows = np.array([memory.fear(obs) for obs in heldout.obs[:32]])
+    np.testing.assert_allclose(batch, rows, rtol=1e-6)
+
+
+def test_squared_l2_on_one_hot_features_is_the_hamming_distance(phobia_pair):
+    data, _ = phobia_pair
+    memory = fir_memory.create("knn")
+    memory.fit(data, heldout=data)
+    features = memory.encoder.encode(memory.encoder.batch(data.obs[:8])[0])
+    hamming = (features[:, None, :] != memory.keys[None, :, :]).sum(-1).float()
+    assert torch.equal(memory.distances(features), hamming)
+
+
+def test_focus_lifts_heldout_accuracy_to_at_least_095(phobia_pair):
+    data, heldout = phobia_pair
+    report = fir_memory.create("knn", focus_sigma=1.0).fit(data, seed=0, heldout=heldout)
+    assert report.heldout_accuracy >= 0.95
+
+
+def test_without_focus_the_view_layout_dominates_but_it_beats_chance(phobia_pair):
+    data, heldout = phobia_pair
+    report = fir_memory.create("knn").fit(data, seed=0, heldout=heldout)
+    assert 0.6 <= report.heldout_accuracy < 0.9
+
+
+def test_focus_transfers_to_the_other_environments(phobia_pair):
+    memory = fir_memory.create("knn", focus_sigma=1.0)
+    memory.fit(phobia_pair[0], heldout=phobia_pair[1])
+    for env_id in ("MiniGrid-LavaGapS7-v0", "MiniGrid-Dynamic-Obstacles-6x6-v0"):
+        assert memory.balanced_accuracy(labelled(env_id, 200, seed=1)) >= 0.95
+
+
+def test_stored_examples_survive_a_checkpoint(tmp_path, phobia_pair):
+    data, heldout = phobia_pair
+    memory = fir_memory.create("knn", k=7, kernel="gaussian", bandwidth=3.0)
+    memory.fit(data, heldout=heldout)
+    memory.save(tmp_path / "knn.safetensors")
+    loaded = fir_memory.load(tmp_path / "knn.safetensors")
+    assert isinstance(loaded, KNNMemory) and loaded.config.k == 7
+    assert torch.equal(loaded.keys, memory.keys)
+    assert np.array_equal(loaded.fear(heldout.obs), memory.fear(heldout.obs))
+
+
+@pytest.mark.parametrize(
+    ("config", "field"),
+    [({"k": 0}, "k"), ({"kernel": "epanechnikov"}, "kernel"), ({"metric": "l1"}, "metric"),
+     ({"delta": 0.0}, "delta"), ({"bandwidth": -1.0}, "bandwidth"), ({"focus_sigma": 0.0}, "focus_sigma")],
+)  # fmt: skip
+def test_bad_config_names_the_field(config, field):
+    with pytest.raises(ConfigError) as caught:
+        fir_memory.create("knn", **config)
+    assert caught.value.field == field
+
+
+def test_the_entry_point_is_installed():
+    record = next(info for info in fir_memory.list_backends() if info.name == "knn")
+    assert record.distribution == "fir-memory-knn"
+    assert record.value == "fir_memory_knn.memory:KNNMemory"

@@ -1,0 +1,116 @@
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from fir_memory import ObservationError
+from fir_memory import minigrid_codes as codes
+from fir_memory.encoders import MiniGridEncoder, VectorEncoder
+
+
+def empty_view() -> np.ndarray:
+    view = np.zeros((7, 7, 3), dtype=np.uint8)
+    view[..., 0] = 1  # empty floor everywhere
+    return view
+
+
+def test_one_hot_marks_each_cell_object():
+    view = empty_view()
+    view[3, 5, 0] = codes.LAVA
+    view[0, 0, 0] = codes.WALL
+    encoder = MiniGridEncoder()
+    features = encoder.encode(encoder.batch(view)[0])
+    assert features.shape == (1, 539)
+    cells = encoder.cell_view(features)[0]
+    assert cells[3, 5, codes.LAVA] == 1 and cells[3, 5].sum() == 1
+    assert cells[0, 0, codes.WALL] == 1
+    assert cells[1, 1, 1] == 1
+    assert features.sum() == 49
+    assert encoder.binary
+
+
+def test_all_channels_add_colour_and_state_blocks():
+    view = empty_view()
+    view[2, 4] = (codes.BALL, 2, 0)
+    encoder = MiniGridEncoder(channels="all")
+    cells = encoder.cell_view(encoder.encode(encoder.batch(view)[0]))[0]
+    assert encoder.feature_dim == 49 * 20
+    assert cells[2, 4, codes.BALL] == 1
+    assert cells[2, 4, codes.NUM_OBJECTS + 2] == 1
+    assert cells[2, 4, codes.NUM_OBJECTS + codes.NUM_COLORS + 0] == 1
+    assert cells[2, 4].sum() == 3
+
+
+def test_focus_weights_cells_by_distance_to_the_front_cell():
+    encoder = MiniGridEncoder(focus_sigma=2.0)
+    cells = encoder.cell_view(encoder.encode(encoder.batch(empty_view())[0]))[0]
+    assert cells[3, 5, 1] == pytest.approx(1.0)
+    assert cells[3, 6, 1] == pytest.approx(math.exp(-1 / 2))
+    assert cells[0, 0, 1] == pytest.approx(math.exp(-math.hypot(3, 5) / 2))
+    assert not encoder.binary
+
+
+def test_a_batch_encodes_each_row_like_a_single_view():
+    rng = np.random.default_rng(0)
+    batch = rng.integers(0, 11, size=(5, 7, 7, 3)).astype(np.uint8)
+    batch[..., 1] %= 6
+    batch[..., 2] %= 3
+    encoder = MiniGridEncoder(channels="all")
+    together = encoder.encode(encoder.batch(batch)[0])
+    apart = torch.cat([encoder.encode(encoder.batch(view)[0]) for view in batch])
+    assert torch.equal(together, apart)
+
+
+def test_single_observation_is_flagged():
+    encoder = MiniGridEncoder()
+    assert encoder.batch(empty_view())[1] is True
+    assert encoder.batch(empty_view()[None])[1] is False
+
+
+@pytest.mark.parametrize(
+    ("obs", "phrase"),
+    [
+        (np.zeros((7, 7), dtype=np.uint8), r"shape \(7, 7, 3\) or \(B, 7, 7, 3\), got shape \(7, 7\)"),
+        (np.zeros((2, 3, 7, 7), dtype=np.uint8), "channel-first"),
+        (np.zeros((56, 56, 3), dtype=np.uint8), "RGB pixels"),
+        (np.zeros((7, 7, 3), dtype=np.float32), "integer object/colour/state codes.*float32"),
+        (np.zeros((7, 7, 3), dtype=bool), "integer"),
+        (np.full((7, 7, 3), 11, dtype=np.uint8), r"object codes must lie in \[0, 10\]"),
+        ({"image": np.zeros((7, 7, 3), dtype=np.uint8)}, "pass its 'image' entry"),
+        ("lava", "numpy array or torch tensor"),
+    ],
+)
+def test_bad_minigrid_observations_are_refused(obs, phrase):
+    with pytest.raises(ObservationError, match=phrase):
+        MiniGridEncoder().batch(obs)
+
+
+def test_colour_codes_are_checked_when_they_are_encoded():
+    view = empty_view()
+    view[0, 0, 1] = 9
+    MiniGridEncoder().batch(view)  # object-only encoding ignores colour
+    with pytest.raises(ObservationError, match="colour codes"):
+        MiniGridEncoder(channels="all").batch(view)
+
+
+def test_vector_encoder_learns_its_width_and_refuses_others():
+    encoder = VectorEncoder()
+    encoder.fit(np.zeros((4, 3)))
+    assert encoder.feature_dim == 3
+    tensor, single = encoder.batch(np.ones(3, dtype=np.float64))
+    assert single and tensor.dtype == torch.float32
+    with pytest.raises(ObservationError, match="width 3"):
+        encoder.batch(np.zeros((2, 4)))
+    with pytest.raises(ObservationError, match=r"\(D,\) or \(B, D\)"):
+        encoder.batch(np.zeros((2, 3, 1)))
+
+
+def test_vector_encoder_refuses_nan_and_names_the_row():
+    batch = np.zeros((3, 2))
+    batch[2, 1] = np.nan
+    with pytest.raises(ObservationError, match="observation 2 of the batch contains NaN"):
+        VectorEncoder().batch(batch)
+    batch[2, 1] = np.inf
+    with pytest.raises(ObservationError, match="NaN or infinite"):
+        VectorEncoder().batch(batch)

@@ -1,0 +1,103 @@
+"""The FearMemory contract, exercised through the kNN and oracle backends."""
+
+import numpy as np
+import pytest
+import torch
+
+import fir_memory
+from fir_memory import DataError, NotFittedError, ObservationError
+from fir_memory.phobia import PhobiaDataset
+
+
+def test_fear_of_a_batch_is_an_array_and_of_one_observation_a_float(phobia_pair):
+    data, heldout = phobia_pair
+    memory = fir_memory.create("knn")
+    memory.fit(data, heldout=heldout)
+    batch = memory.fear(heldout.obs[:10])
+    assert isinstance(batch, np.ndarray) and batch.shape == (10,) and batch.dtype == np.float32
+    assert ((batch >= 0) & (batch <= 1)).all()
+    single = memory.fear(heldout.obs[3])
+    assert isinstance(single, float) and single == pytest.approx(batch[3])
+    assert memory.fear(torch.from_numpy(heldout.obs[:10])) == pytest.approx(batch)
+
+
+def test_fear_before_fit_is_refused(phobia_pair):
+    with pytest.raises(NotFittedError, match="call fit"):
+        fir_memory.create("knn").fear(phobia_pair[0].obs)
+
+
+def test_fear_refuses_bad_observations(phobia_pair):
+    memory = fir_memory.create("oracle")
+    with pytest.raises(ObservationError, match="shape"):
+        memory.fear(np.zeros((4, 7, 7), dtype=np.uint8))
+    with pytest.raises(ObservationError, match="dtype"):
+        memory.fear(phobia_pair[0].obs.astype(np.float32))
+
+
+def test_fit_report_describes_the_fit(phobia_pair):
+    data, heldout = phobia_pair
+    report = fir_memory.create("knn", focus_sigma=1.0).fit(data, seed=5, heldout=heldout)
+    assert report.backend == "knn"
+    assert report.shots == 64 and report.heldout_size == 512 and report.seed == 5
+    assert report.train_accuracy == 1.0
+    assert report.heldout_accuracy >= 0.95 and report.balanced_accuracy >= 0.95
+    assert report.seconds >= 0 and report.history == []
+    assert "held-out accuracy" in str(report)
+    assert report.to_dict()["shots"] == 64
+
+
+def test_without_heldout_a_fifth_is_held_out(phobia_pair):
+    data, _ = phobia_pair
+    memory = fir_memory.create("knn")
+    report = memory.fit(data)
+    assert report.heldout_size == 26 and report.shots == 51
+    assert len(memory.keys) == 102
+
+
+def test_fit_refuses_data_without_both_classes(phobia_pair):
+    data, _ = phobia_pair
+    with pytest.raises(DataError, match="no 'avoid' examples"):
+        fir_memory.create("knn").fit(data.subset(data.labels == 0))
+    with pytest.raises(DataError, match="must be a PhobiaDataset"):
+        fir_memory.create("knn").fit(data.obs)
+
+
+def test_fit_is_deterministic_and_leaves_the_global_rng_alone(phobia_pair):
+    data, heldout = phobia_pair
+    torch.manual_seed(123)
+    expected_next = torch.rand(1)
+    torch.manual_seed(123)
+    first = fir_memory.create("knn")
+    first.fit(data, seed=1)
+    assert torch.equal(torch.rand(1), expected_next)
+    second = fir_memory.create("knn")
+    second.fit(data, seed=1)
+    assert np.array_equal(first.fear(heldout.obs), second.fear(heldout.obs))
+
+
+def test_accuracy_and_balanced_accuracy_follow_the_threshold(constant_memory, phobia_pair):
+    data, _ = phobia_pair
+    unbalanced = data.subset(
+        np.concatenate([np.flatnonzero(data.labels == 1)[:10], np.flatnonzero(data.labels == 0)])
+    )
+    memory = constant_memory(0.6)
+    assert memory.accuracy(unbalanced) == pytest.approx(10 / 74)
+    assert memory.balanced_accuracy(unbalanced) == pytest.approx(0.5)
+    assert memory.accuracy(unbalanced, threshold=0.7) == pytest.approx(64 / 74)
+
+
+def test_the_vector_encoder_makes_the_library_usable_beyond_minigrid():
+    rng = np.random.default_rng(0)
+    centres = np.array([[0.0, 0.0, 0.0], [3.0, 3.0, 0.0]])
+    labels = rng.integers(0, 2, 400)
+    obs = centres[labels] + rng.normal(size=(400, 3))
+    data = PhobiaDataset(obs[:200], labels[:200])
+    heldout = PhobiaDataset(obs[200:], labels[200:])
+    memory = fir_memory.create("knn", encoder="vector", k=7)
+    report = memory.fit(data, heldout=heldout)
+    assert report.heldout_accuracy > 0.9
+    assert memory.fear(np.array([3.0, 3.0, 0.0])) > 0.9
+    with pytest.raises(ObservationError, match="width 3"):
+        memory.fear(np.zeros((1, 5)))
+    with pytest.raises(ObservationError, match="NaN"):
+        memory.fear(np.array([np.nan, 0.0, 0.0]))

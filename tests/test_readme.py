@@ -1,0 +1,35 @@
+"""The README's examples run as written (with a smaller training budget)."""
+
+import re
+from pathlib import Path
+
+import fir_memory
+
+README = Path(__file__).resolve().parents[1] / "README.md"
+
+
+def python_blocks() -> list[str]:
+    return re.findall(r"```python\n(.*?)```", README.read_text(), flags=re.S)
+
+
+def test_the_training_example_runs():
+    block = next(b for b in python_blocks() if "model.learn" in b)
+    namespace: dict = {}
+    block = block.replace("total_timesteps=20_000", "total_timesteps=64")
+    block = block.replace("seed=0, verbose=0)", "seed=0, verbose=0, n_steps=8, batch_size=64, n_epochs=1)")
+    exec(block, namespace)
+    assert namespace["model"].num_timesteps >= 64
+    assert namespace["memory"].fitted
+
+
+def test_the_third_party_backend_example_works(phobia_pair):
+    block = next(b for b in python_blocks() if "class CentroidMemory" in b)
+    namespace: dict = {}
+    exec(block, namespace)
+    fir_memory.register_backend("readme-centroid", namespace["CentroidMemory"], override=True)
+    try:
+        memory = fir_memory.create("readme-centroid", temperature=0.5)
+        report = memory.fit(phobia_pair[0], heldout=phobia_pair[1])
+        assert report.heldout_accuracy > 0.55
+    finally:
+        fir_memory.registry.unregister_backend("readme-centroid")
