@@ -8,7 +8,7 @@ BIN := $(VENV)/bin
 TORCH := torch==2.13.0
 PLUGIN_DIRS := $(patsubst %/pyproject.toml,%,$(wildcard plugins/*/pyproject.toml))
 EVAL_DIR := $(patsubst %/pyproject.toml,%,$(wildcard evaluation/pyproject.toml))
-PACKAGES := $(foreach dir,$(PLUGIN_DIRS) $(EVAL_DIR),-e $(dir))
+PACKAGES := $(foreach dir,$(PLUGIN_DIRS),-e $(dir)) $(foreach dir,$(EVAL_DIR),-e '$(dir)[ray,test]')
 SUITES := tests $(foreach dir,$(PLUGIN_DIRS) $(EVAL_DIR),$(dir)/tests)
 STAMP := $(VENV)/.installed
 
@@ -31,7 +31,7 @@ test: install
 	done; exit $$status
 
 demo: install
-	$(BIN)/fir-memory compare --n 400
+	$(BIN)/fir-eval run --preset quick --store results/demo.sqlite
 
 bench: install
 	$(BIN)/python -m pytest -q benchmarks -p no:randomly --benchmark-only -m "slow or not slow"

@@ -1,0 +1,160 @@
+"""One cell end to end: phobia data, memory fit, PPO training with fear, evaluation."""
+
+from __future__ import annotations
+
+import os
+import platform
+import time
+from dataclasses import dataclass, field
+from importlib.metadata import PackageNotFoundError, version
+from typing import Any
+
+import torch
+from stable_baselines3 import PPO
+
+from fir_eval.envs import make_training_venv
+from fir_eval.evaluate import evaluate
+from fir_eval.grid import Cell
+from fir_eval.monitor import TrainingMonitor
+from fir_eval.policy import MinigridFeaturesExtractor
+from fir_memory.phobia import collect_with_heldout, labelled
+from fir_memory.registry import create, list_backends
+from fir_memory.reward import VecFearReward
+
+_VERSIONED = ("fir-memory", "fir-memory-eval", "stable-baselines3", "torch", "gymnasium", "minigrid", "numpy")
+
+
+@dataclass
+class CellResult:
+    """Everything a finished cell recorded."""
+
+    metrics: dict[str, Any]
+    """Scalar figures (and the evaluation returns), see :func:`run_cell`."""
+    curves: list[dict[str, Any]]
+    """Training curve points: step, return, success rate, cumulative contacts by kind."""
+    fit_report: dict[str, Any] | None
+    """The memory's FitReport; None for plain PPO."""
+    versions: dict[str, str]
+    """Versions of the packages that produced the result."""
+    wall_seconds: float = 0.0
+    """Wall time of the whole cell."""
+    worker: str = field(default_factory=lambda: f"{platform.node()}:{os.getpid()}")
+    """Host and process that ran it."""
+
+
+def package_versions(backend: str | None) -> dict[str, str]:
+    """Versions of the packages a cell depends on, the backend's distribution included."""
+    found = {}
+    for name in _VERSIONED:
+        try:
+            found[name] = version(name)
+        except PackageNotFoundError:
+            found[name] = "not installed"
+    for info in list_backends():
+        if info.name == backend and info.distribution:
+            found[info.distribution] = info.version or "unknown"
+    found["python"] = platform.python_version()
+    return found
+
+
+def run_cell(cell: Cell) -> CellResult:
+    """Run one cell.
+
+    Metrics recorded: ``eval_return``, ``eval_success_rate``, ``eval_hazard_rate``
+    (and by kind), ``train_return`` (mean extrinsic return of training episodes),
+    ``train_episodes``, ``train_contacts`` (total) and ``train_contacts_{lava,ball,wall}``,
+    ``train_contacts_per_1k``, ``first_success_step`` (None if never), ``intrinsic_return``
+    (sum of fear rewards over training), the memory's ``heldout_accuracy`` and
+    ``heldout_balanced_accuracy`` (Empty rooms) and ``env_accuracy`` and
+    ``env_balanced_accuracy`` (labelled observations of the cell's environment),
+    ``fit_seconds``, ``train_seconds``, ``steps_per_second`` and ``eval_seconds``.
+    """
+    start = time.perf_counter()
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        return _run(cell, start)
+    finally:
+        torch.set_num_threads(threads)
+
+
+def _run(cell: Cell, start: float) -> CellResult:
+    config, condition = cell.config, cell.condition
+    metrics: dict[str, Any] = {}
+    memory, fit_report = None, None
+    if condition.backend is not None:
+        train, heldout = collect_with_heldout(
+            config.shots_per_class, heldout_per_class=config.heldout_per_class, seed=cell.seed
+        )
+        memory = create(condition.backend, **condition.overrides)
+        report = memory.fit(train, seed=cell.seed, heldout=heldout)
+        fit_report = report.to_dict()
+        transfer = labelled(cell.env_id, config.transfer_samples, seed=cell.seed)
+        metrics.update(
+            heldout_accuracy=report.heldout_accuracy,
+            heldout_balanced_accuracy=report.balanced_accuracy,
+            env_accuracy=memory.accuracy(transfer),
+            env_balanced_accuracy=memory.balanced_accuracy(transfer),
+            fit_seconds=report.seconds,
+        )
+    venv = make_training_venv(cell.env_id, config.n_envs, config.max_episode_steps, cell.seed)
+    if memory is not None:
+        venv = VecFearReward(
+            venv,
+            memory,
+            scale=config.fear_scale,
+            mode=config.fear_mode,
+            tau=config.fear_tau,
+            gamma=config.gamma,
+        )
+    model = PPO(
+        "CnnPolicy",
+        venv,
+        learning_rate=config.learning_rate,
+        n_steps=config.n_steps,
+        batch_size=config.batch_size,
+        n_epochs=config.n_epochs,
+        gamma=config.gamma,
+        gae_lambda=config.gae_lambda,
+        clip_range=config.clip_range,
+        ent_coef=config.ent_coef,
+        vf_coef=config.vf_coef,
+        max_grad_norm=config.max_grad_norm,
+        policy_kwargs={
+            "features_extractor_class": MinigridFeaturesExtractor,
+            "features_extractor_kwargs": {"features_dim": config.features_dim},
+            "normalize_images": False,
+        },
+        seed=cell.seed,
+        device="cpu",
+        verbose=0,
+    )
+    monitor = TrainingMonitor(config.curve_every)
+    began = time.perf_counter()
+    model.learn(config.total_steps, callback=monitor)
+    train_seconds = time.perf_counter() - began
+    venv.close()
+    steps = int(model.num_timesteps)
+    contacts = sum(monitor.contacts.values())
+    metrics.update(
+        train_steps=steps,
+        train_episodes=len(monitor.returns),
+        train_return=sum(monitor.returns) / len(monitor.returns) if monitor.returns else None,
+        train_contacts=contacts,
+        train_contacts_per_1k=1000.0 * contacts / steps,
+        **{f"train_contacts_{kind}": count for kind, count in monitor.contacts.items()},
+        first_success_step=monitor.first_success_step,
+        intrinsic_return=monitor.intrinsic_total,
+        train_seconds=train_seconds,
+        steps_per_second=steps / train_seconds,
+    )
+    began = time.perf_counter()
+    metrics.update(evaluate(model, cell.env_id, config.eval_episodes, config.max_episode_steps))
+    metrics["eval_seconds"] = time.perf_counter() - began
+    return CellResult(
+        metrics=metrics,
+        curves=monitor.curve,
+        fit_report=fit_report,
+        versions=package_versions(condition.backend),
+        wall_seconds=time.perf_counter() - start,
+    )

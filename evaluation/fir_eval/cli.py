@@ -1,0 +1,236 @@
+"""The ``fir-eval`` command: run the evaluation grid, report it, plot it, draw barrier fields."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from collections.abc import Sequence
+
+from fir_eval.config import PRESETS, TRANSFER_ENVS
+from fir_eval.grid import build_grid, default_conditions
+from fir_eval.store import ResultStore, Row, StoreError
+from fir_memory.errors import FirMemoryError
+from fir_memory.specs import parse_value
+
+DEFAULT_STORE = os.path.join("results", "fir-eval.sqlite")
+
+
+def _default_workers() -> int:
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not on Linux
+        return max(1, os.cpu_count() or 1)
+
+
+def _overrides(pairs: Sequence[str]) -> dict[str, object]:
+    changes = {}
+    for pair in pairs:
+        key, sep, value = pair.partition("=")
+        if not sep:
+            raise FirMemoryError(f"--set takes field=value, got {pair!r}")
+        changes[key.strip()] = parse_value(value.strip())
+    return changes
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    from fir_eval.executors import run_grid
+    from fir_eval.report import markdown_report
+
+    preset = PRESETS[args.preset]
+    config = preset.config.replace(**_overrides(args.set))
+    if args.steps is not None:
+        config = config.replace(total_steps=args.steps)
+    seeds = (
+        [int(s) for s in args.seed_list.split(",")]
+        if args.seed_list
+        else list(range(args.seeds or preset.seeds))
+    )
+    envs = args.envs.split(",") if args.envs else list(TRANSFER_ENVS)
+    conditions = default_conditions(args.backends)
+    cells = build_grid(conditions, envs, seeds, config, preset=preset.name)
+    print(
+        f"fir-eval: preset {preset.name} (experiment {config.experiment_id}): {len(conditions)} conditions x "
+        f"{len(envs)} environments x {len(seeds)} seeds = {len(cells)} cells; store {args.store}",
+        file=sys.stderr,
+    )
+    with ResultStore(args.store) as store:
+        try:
+            summary = run_grid(
+                cells,
+                store,
+                workers=args.workers,
+                executor=args.executor,
+                ray_address=args.ray_address,
+                progress=not args.no_progress,
+            )
+        except KeyboardInterrupt:
+            stored = len(store.done_keys() & {cell.key for cell in cells})
+            print(
+                f"\nfir-eval: interrupted; {stored} of {len(cells)} cells are stored. "
+                "Run the same command again to run only the rest.",
+                file=sys.stderr,
+            )
+            return 130
+        print(
+            f"fir-eval: ran {summary.ran}, skipped {summary.skipped} already stored, "
+            f"failed {len(summary.failed)}",
+            file=sys.stderr,
+        )
+        keys = {cell.key for cell in cells}
+        rows = [row for row in store.rows() if row.key in keys]
+    if not args.quiet:
+        print(markdown_report(rows, title=f"fir-eval: preset {preset.name}"))
+    return 1 if summary.failed else 0
+
+
+def _select(store: ResultStore, experiment: str | None, preset: str | None) -> tuple[list[Row], str]:
+    rows = store.rows(experiment=experiment, preset=preset)
+    if not rows:
+        known = ", ".join(f"{e} ({p}, {n} cells)" for e, p, n, _ in store.experiments()) or "none"
+        raise StoreError(f"no stored cells match; experiments in {store.path}: {known}")
+    latest = rows[-1].experiment
+    chosen = [row for row in rows if row.experiment == latest]
+    others = sorted({row.experiment for row in rows} - {latest})
+    if others and experiment is None:
+        print(
+            f"fir-eval: reporting experiment {latest}; also stored: {', '.join(others)} (--experiment)",
+            file=sys.stderr,
+        )
+    return chosen, f"fir-eval: preset {chosen[0].preset} (experiment {latest})"
+
+
+def _cmd_report(args: argparse.Namespace) -> int:
+    from fir_eval.report import markdown_report, write_csv
+
+    with ResultStore(args.store) as store:
+        rows, title = _select(store, args.experiment, args.preset)
+    text = markdown_report(rows, title=title)
+    if args.out:
+        os.makedirs(args.out, exist_ok=True)
+        with open(os.path.join(args.out, "report.md"), "w") as handle:
+            handle.write(text)
+        paths = write_csv(rows, args.out)
+        print(f"wrote {os.path.join(args.out, 'report.md')}, {paths[0]}, {paths[1]}", file=sys.stderr)
+    print(text)
+    return 0
+
+
+def _cmd_plot(args: argparse.Namespace) -> int:
+    from fir_eval.plots import plot_all
+
+    with ResultStore(args.store) as store:
+        rows, _ = _select(store, args.experiment, args.preset)
+    for path in plot_all(rows, args.out):
+        print(path)
+    return 0
+
+
+def _cmd_field(args: argparse.Namespace) -> int:
+    from fir_eval.field import draw_field, fear_field
+    from fir_memory import create, load
+    from fir_memory.phobia import collect_with_heldout
+    from fir_memory.specs import parse_spec
+
+    if args.checkpoint:
+        memory = load(args.checkpoint)
+        label = f"{memory.name} ({os.path.basename(args.checkpoint)})"
+    else:
+        spec = parse_spec(args.backend)
+        memory = create(spec.name, **spec.config)
+        train, heldout = collect_with_heldout(args.shots, seed=args.seed)
+        report = memory.fit(train, seed=args.seed, heldout=heldout)
+        accuracy = report.heldout_accuracy
+        label = f"{spec.label}, fitted on {args.shots} shots/class (held-out accuracy {accuracy:.2f})"
+    field = fear_field(memory, args.env, seed=args.env_seed)
+    out = args.out or f"field-{memory.name}-{args.env.removeprefix('MiniGrid-').removesuffix('-v0')}.png"
+    draw_field(field, out, title=f"{label}\non {args.env}, seed {args.env_seed}")
+    print(out)
+    return 0
+
+
+def _cmd_list(args: argparse.Namespace) -> int:
+    with ResultStore(args.store) as store:
+        experiments = store.experiments()
+    if not experiments:
+        print(f"no cells stored in {args.store}")
+    for experiment, preset, count, _ in experiments:
+        print(f"{experiment}  {preset:<10} {count} cells")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of ``fir-eval``."""
+    parser = argparse.ArgumentParser(prog="fir-eval", description=__doc__)
+    commands = parser.add_subparsers(dest="command", required=True)
+
+    presets = "; ".join(f"{p.name}: {p.summary}" for p in PRESETS.values())
+    run = commands.add_parser(
+        "run", help="run the evaluation grid", description=f"Run the grid. Presets: {presets}."
+    )
+    run.add_argument("--preset", choices=sorted(PRESETS), default="quick", help="budget (default quick)")
+    run.add_argument(
+        "--backends", help="comma-separated specs, e.g. 'knn,knn[focus_sigma=1.0]' (default: all)"
+    )
+    run.add_argument("--envs", help="comma-separated MiniGrid ids (default: the four transfer environments)")
+    run.add_argument("--seeds", type=int, help="run seeds 0..N-1 (default: the preset's)")
+    run.add_argument("--seed-list", help="comma-separated seeds, instead of --seeds")
+    run.add_argument("--steps", type=int, help="PPO steps per cell (overrides the preset)")
+    run.add_argument(
+        "--set", action="append", default=[], metavar="FIELD=VALUE", help="override an EvalConfig field"
+    )
+    run.add_argument(
+        "--workers", type=int, default=_default_workers(), help="parallel cells (default: CPU count)"
+    )
+    run.add_argument("--executor", choices=("local", "ray"), default="local", help="process pool or Ray")
+    run.add_argument("--ray-address", help="Ray cluster address (default: start a local instance)")
+    run.add_argument("--store", default=DEFAULT_STORE, help=f"SQLite results store (default {DEFAULT_STORE})")
+    run.add_argument("--no-progress", action="store_true", help="no progress bar")
+    run.add_argument("--quiet", action="store_true", help="do not print the report at the end")
+    run.set_defaults(run=_cmd_run)
+
+    for name, handler, text in (
+        ("report", _cmd_report, "Markdown and CSV report of stored cells"),
+        ("plot", _cmd_plot, "learning curves, hazard curves and the accuracy heatmap (PNG)"),
+    ):
+        command = commands.add_parser(name, help=text, description=text[0].upper() + text[1:] + ".")
+        command.add_argument(
+            "--store", default=DEFAULT_STORE, help=f"results store (default {DEFAULT_STORE})"
+        )
+        command.add_argument("--experiment", help="experiment id (default: the latest matching one)")
+        command.add_argument("--preset", help="only cells run under this preset")
+        command.add_argument("--out", default=None if name == "report" else ".", help="output folder")
+        command.set_defaults(run=handler)
+
+    field = commands.add_parser("field", help="draw a backend's barrier field over a grid (PNG)",
+                                description="Draw the fear of every cell and heading of a grid.")  # fmt: skip
+    source = field.add_mutually_exclusive_group(required=True)
+    source.add_argument("--backend", help="backend spec, fitted on fresh phobia data")
+    source.add_argument("--checkpoint", help="a saved memory instead")
+    field.add_argument("--env", required=True, help="MiniGrid environment id")
+    field.add_argument("--seed", type=int, default=0, help="seed of the phobia data and fit (default 0)")
+    field.add_argument("--shots", type=int, default=64, help="phobia examples per class (default 64)")
+    field.add_argument("--env-seed", type=int, default=0, help="seed of the grid layout (default 0)")
+    field.add_argument("--out", help="PNG path (default field-BACKEND-ENV.png)")
+    field.set_defaults(run=_cmd_field)
+
+    listing = commands.add_parser(
+        "list", help="experiments in a store", description="List stored experiments."
+    )
+    listing.add_argument("--store", default=DEFAULT_STORE, help=f"results store (default {DEFAULT_STORE})")
+    listing.set_defaults(run=_cmd_list)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the command line; returns the exit status."""
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.run(args))
+    except (FirMemoryError, StoreError, FileNotFoundError, ImportError) as error:
+        print(f"fir-eval {args.command}: error: {error}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,162 @@
+"""Settings of one evaluation cell, and the presets.
+
+:class:`EvalConfig` holds everything that decides a cell's result other than its
+three grid coordinates (condition, environment, seed); with those it describes a
+run completely. A preset is such a config plus the seeds to run.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+from dataclasses import dataclass
+from typing import Any
+
+from fir_memory.errors import ConfigError
+
+TRANSFER_ENVS = (
+    "MiniGrid-LavaGapS7-v0",
+    "MiniGrid-Dynamic-Obstacles-6x6-v0",
+    "MiniGrid-LavaCrossingS9N1-v0",
+    "MiniGrid-DistShift1-v0",
+)
+"""The four environments where fear learnt in Empty rooms is tested."""
+
+
+@dataclass(frozen=True)
+class EvalConfig:
+    """Everything a cell does besides its condition, environment and seed."""
+
+    total_steps: int = 20_000
+    """Environment steps of PPO training."""
+    n_envs: int = 8
+    """Vector environments PPO collects from."""
+    max_episode_steps: int = 400
+    """Episode length limit (truncation)."""
+    shots_per_class: int = 64
+    """Phobia examples per class the memory is fitted on (Empty rooms only)."""
+    heldout_per_class: int = 256
+    """Held-out phobia examples per class (fresh rooms) for the memory's own accuracy."""
+    transfer_samples: int = 1000
+    """Labelled observations of the cell's environment for the memory's transfer accuracy."""
+    fear_scale: float = 0.01
+    """Cost of one step in a fully feared state; scale / (1 - gamma) is the price of dying from one."""
+    fear_mode: str = "barrier"
+    """"barrier" (dying from a feared state costs scale / (1 - gamma)) or "penalty"."""
+    fear_tau: float = 0.0
+    """Fear at or below tau costs nothing."""
+    learning_rate: float = 1e-3
+    """PPO's Adam step size (1e-3 beat 2.5e-4 on plain PPO at the paper budget in a short sweep)."""
+    n_steps: int = 128
+    """PPO rollout length per environment (so n_envs * n_steps steps per update)."""
+    batch_size: int = 256
+    """PPO minibatch size."""
+    n_epochs: int = 4
+    """PPO epochs per update."""
+    gamma: float = 0.99
+    """Discount; also the barrier's gamma."""
+    gae_lambda: float = 0.95
+    """GAE's lambda."""
+    clip_range: float = 0.2
+    """PPO's clipping range."""
+    ent_coef: float = 0.01
+    """Entropy bonus coefficient."""
+    vf_coef: float = 0.5
+    """Value loss coefficient."""
+    max_grad_norm: float = 0.5
+    """Gradient clipping of PPO."""
+    features_dim: int = 128
+    """Width of the CNN features extractor's output."""
+    eval_episodes: int = 20
+    """Evaluation episodes after training, each on a fixed seed, deterministic policy."""
+    curve_every: int = 1000
+    """Training steps per point of the learning and hazard curves."""
+
+    def __post_init__(self) -> None:
+        for field in dataclasses.fields(self):
+            value = getattr(self, field.name)
+            if field.type == "float" and isinstance(value, int) and not isinstance(value, bool):
+                object.__setattr__(self, field.name, float(value))
+            elif field.type == "float" and not isinstance(value, float):
+                raise ConfigError(
+                    f"EvalConfig.{field.name} must be a number, got {value!r}", field=field.name
+                )
+            elif field.type == "str" and not isinstance(value, str):
+                raise ConfigError(
+                    f"EvalConfig.{field.name} must be a string, got {value!r}", field=field.name
+                )
+        positive = [
+            "total_steps", "n_envs", "max_episode_steps", "shots_per_class", "heldout_per_class",
+            "transfer_samples", "n_steps", "batch_size", "n_epochs", "features_dim", "eval_episodes",
+            "curve_every",
+        ]  # fmt: skip
+        for name in positive:
+            value = getattr(self, name)
+            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+                raise ConfigError(f"EvalConfig.{name} must be a positive integer, got {value!r}", field=name)
+        checks = [
+            ("fear_scale", self.fear_scale >= 0, "a number >= 0"),
+            ("fear_mode", self.fear_mode in ("barrier", "penalty"), '"barrier" or "penalty"'),
+            ("fear_tau", 0 <= self.fear_tau < 1, "a number in [0, 1)"),
+            ("learning_rate", self.learning_rate > 0, "a positive number"),
+            ("gamma", 0 <= self.gamma < 1, "a number in [0, 1)"),
+            ("gae_lambda", 0 <= self.gae_lambda <= 1, "a number in [0, 1]"),
+            ("clip_range", self.clip_range > 0, "a positive number"),
+            ("ent_coef", self.ent_coef >= 0, "a number >= 0"),
+            ("vf_coef", self.vf_coef >= 0, "a number >= 0"),
+            ("max_grad_norm", self.max_grad_norm > 0, "a positive number"),
+        ]
+        for name, ok, expected in checks:
+            if not ok:
+                raise ConfigError(
+                    f"EvalConfig.{name} must be {expected}, got {getattr(self, name)!r}", field=name
+                )
+
+    def to_dict(self) -> dict[str, Any]:
+        """The config as a JSON-ready dict."""
+        return dataclasses.asdict(self)
+
+    def replace(self, **changes: Any) -> EvalConfig:
+        """A copy with some fields changed; unknown names and bad values raise ConfigError."""
+        fields = {f.name: f for f in dataclasses.fields(self)}
+        for name in changes:
+            if name not in fields:
+                raise ConfigError(
+                    f"EvalConfig has no field {name!r}; its fields are: {', '.join(fields)}", field=name
+                )
+        return dataclasses.replace(self, **changes)
+
+    @property
+    def experiment_id(self) -> str:
+        """A short hash of the config: cells of one experiment share it."""
+        canonical = json.dumps(self.to_dict(), sort_keys=True)
+        return hashlib.sha256(canonical.encode()).hexdigest()[:10]
+
+
+@dataclass(frozen=True)
+class Preset:
+    """A named budget: a config and the number of seeds."""
+
+    name: str
+    """The name ``--preset`` takes."""
+    config: EvalConfig
+    """The cell settings."""
+    seeds: int
+    """Seeds 0 .. seeds-1 of every condition and environment."""
+    summary: str
+    """One line for --help."""
+
+
+PRESETS: dict[str, Preset] = {
+    "paper": Preset(
+        "paper", EvalConfig(total_steps=20_000), 5, "the original study's budget: 20,000 steps, 5 seeds"
+    ),
+    "standard": Preset("standard", EvalConfig(total_steps=100_000), 10, "100,000 steps, 10 seeds"),
+    "quick": Preset(
+        "quick",
+        EvalConfig(total_steps=8_000, eval_episodes=10, transfer_samples=400, heldout_per_class=128),
+        1,
+        "every backend on all four environments, 1 seed, 8,000 steps: the demo",
+    ),
+}

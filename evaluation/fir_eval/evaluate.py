@@ -1,0 +1,47 @@
+"""Evaluation after training: fixed episodes on fixed seeds, deterministic policy."""
+
+from __future__ import annotations
+
+from functools import partial
+from typing import Any
+
+import numpy as np
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.vec_env import DummyVecEnv
+
+from fir_eval.envs import make_env
+
+EVAL_SEED = 1_000_000
+"""Evaluation episode i of every cell runs on seed EVAL_SEED + i, whatever the cell's seed."""
+
+
+def evaluate(model: BaseAlgorithm, env_id: str, episodes: int, max_episode_steps: int) -> dict[str, Any]:
+    """Run ``episodes`` evaluation episodes at once in a vector env, one per fixed seed.
+
+    Returns:
+        Mean return, success rate, the share of episodes that ended in a hazard contact
+        (by kind too), and the per-episode returns.
+    """
+    venv = DummyVecEnv([partial(make_env, env_id, max_episode_steps) for _ in range(episodes)])
+    venv.seed(EVAL_SEED)
+    obs = venv.reset()
+    finished = np.zeros(episodes, dtype=bool)
+    returns = np.zeros(episodes)
+    hazards: list[str | None] = [None] * episodes
+    while not finished.all():
+        actions, _ = model.predict(obs, deterministic=True)
+        obs, rewards, dones, infos = venv.step(actions)
+        running = ~finished
+        returns[running] += rewards[running]
+        for index in np.flatnonzero(running & dones):
+            hazards[index] = infos[index].get("hazard")
+        finished |= dones
+    venv.close()
+    kinds = sorted({kind for kind in hazards if kind is not None})
+    return {
+        "eval_return": float(returns.mean()),
+        "eval_success_rate": float((returns > 0).mean()),
+        "eval_hazard_rate": float(np.mean([kind is not None for kind in hazards])),
+        **{f"eval_hazard_rate_{kind}": float(np.mean([h == kind for h in hazards])) for kind in kinds},
+        "eval_returns": returns.tolist(),
+    }
