@@ -1,4 +1,4 @@
-"""Shared fixtures: the reference vectors."""
+"""Shared fixtures: the reference vectors, the standard phobia data and fitted memories."""
 
 from __future__ import annotations
 
@@ -7,6 +7,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
+from fir_memory import create
+from fir_memory.phobia import collect_with_heldout
 
 REFERENCE = Path(__file__).parent / "data" / "hopfield_reference.npz"
 
@@ -17,3 +20,25 @@ def reference() -> tuple[list[dict], dict[str, np.ndarray]]:
     with np.load(REFERENCE, allow_pickle=False) as archive:
         arrays = {key: archive[key] for key in archive.files}
     return json.loads(str(arrays.pop("manifest"))), arrays
+
+
+@pytest.fixture(scope="session")
+def phobia():
+    """The library's standard pair: 64 shots per class to fit on, 256 per class of fresh rooms held out."""
+    return collect_with_heldout(64, seed=0)
+
+
+@pytest.fixture(scope="session")
+def trained(phobia):
+    """A default (trained-mode) memory fitted on the phobia data, with its report."""
+    train, heldout = phobia
+    memory = create("hopfield")
+    return memory, memory.fit(train, seed=0, heldout=heldout)
+
+
+@pytest.fixture(scope="session")
+def static_focus(phobia):
+    """A static-mode memory with the egocentric focus, fitted on the phobia data, with its report."""
+    train, heldout = phobia
+    memory = create("hopfield", mode="static", focus_sigma=1.0)
+    return memory, memory.fit(train, seed=0, heldout=heldout)

@@ -1,0 +1,240 @@
+"""The modern Hopfield fear memory: phobia examples stored as Hopfield patterns.
+
+Fitting writes every encoded example into the memory as a stored pattern k_i,
+with its one-hot label (other, avoid) as its value. The fear of an observation
+x is the share of retrieved mass that falls on "avoid":
+
+    q        = normalize(W_q x)                          the state pattern (query)
+    k_i      = normalize(W_k x_i)                        the stored patterns (keys)
+    a        = softmax(beta * q K^T - log n_{y_i})       association over stored patterns
+    fear(x)  = sum_i a_i [y_i = avoid]                   retrieved avoid mass, in [0, 1]
+
+optionally after ``update_steps`` Hopfield updates q <- softmax(...) K of the
+query (see :func:`fir_memory_hopfield.retrieve`, which is the same retrieval
+without the projections and the class term, checked against the reference
+vectors of the original implementation).
+
+Class balancing. A softmax over stored patterns weighs each class by how many
+patterns it holds: with 5 avoid and 100 other patterns, an avoid query that
+matches its 5 neighbours well still loses to the sheer number of weak "other"
+matches. The ``- log n_{y_i}`` term (``balance="prior"``, the default) divides
+every pattern's weight by the size of its class, so the fear becomes
+
+    fear = m_avoid / (m_avoid + m_other),  m_c = mean over class c of exp(beta * q . k_i):
+
+a comparison of the mean kernel mass of the two classes, i.e. a Parzen
+classifier with equal class priors. This is exactly the same as normalising the
+retrieved mass per class afterwards; it is written as a log-prior inside the
+softmax because that keeps it one softmax (numerically stable at any beta), and
+keeps the association a distribution over stored patterns, which is what the
+Hopfield update steps need. ``balance="none"`` gives the plain softmax.
+
+Two modes, chosen by ``mode``:
+
+- ``"trained"`` (default). A learned linear projection (shared by queries and
+  keys, or one each) and, optionally, a learned beta are trained few-shot with
+  the library's shared episodic loop (:func:`fir_memory.training.train_episodes`):
+  each episode stores a support set drawn from the examples and scores a query
+  set drawn apart from it. Afterwards the memory holds all the examples, projected.
+  This is the mode that learns *where to look*: on Empty-room data with the plain
+  one-hot encoder it puts most of the projection's weight on the cell in front
+  of the agent, which is where the answer is, and reaches 0.98-1.0 held-out
+  accuracy where store-and-retrieve reaches 0.64-0.77. The weight decay
+  (default 1e-2) is what does it: queries and keys are normalised, so the
+  logits do not depend on the projection's scale, and decay shrinks the weight
+  of every feature that does not help (without it, 0.93-0.98). Cost: about one
+  to two seconds of fitting on a CPU (400 Adam steps), and one (B, F) x (F, D)
+  product more per score.
+- ``"static"``. No learned parameters: the encoded examples are the stored
+  patterns and beta is fixed, which is modern Hopfield retrieval exactly as in
+  the paper. Fitting is a write (milliseconds) and the fear is reproducible
+  from the examples alone, so it is the reference against which training is
+  judged, and the right choice when the encoder already says what matters
+  (``focus_sigma=1.0`` gives 1.0 held-out accuracy). With the plain one-hot
+  the room's layout dominates the similarity and it is no better than kNN.
+
+Beta. Fixed in static mode. Where it is learned, beta = beta_0 * exp(s) with s
+a parameter starting at 0: always positive, and Adam's weight decay pulls it
+back towards the configured beta_0 rather than towards an arbitrary value.
+
+Scoring is one pass for the whole batch: what can be computed at fit time is
+(the projected, normalised keys are stored already multiplied by beta and
+transposed, the avoid column and the class term are kept as vectors), so that
+a score is a projection, a norm, one product with the keys, one softmax and one
+matrix-vector product.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Literal
+
+import torch
+from torch import Tensor, nn
+
+from fir_memory import FearMemory
+from fir_memory.config import require
+from fir_memory.memory import Examples
+from fir_memory.training import EpisodicConfig, train_episodes
+from fir_memory_hopfield.retrieval import retrieve
+
+_NORM_EPS = 1e-12
+
+
+@dataclass
+class HopfieldConfig(EpisodicConfig):
+    """Settings of the modern Hopfield memory (the episodic-training fields apply to the trained mode)."""
+
+    mode: Literal["trained", "static"] = "trained"
+    """"trained": learn the projections and/or beta few-shot; "static": pure store-and-retrieve."""
+    beta: float = 8.0
+    """Inverse temperature of the retrieval: fixed in static mode, the starting value where it is learned."""
+    learn_beta: bool = True
+    """Trained mode: learn beta too (kept positive: beta = beta_0 * exp(s))."""
+    projection: Literal["shared", "separate", "none"] = "shared"
+    """Trained mode: one learned linear map for queries and keys, one for each, or none."""
+    projection_dim: int = 64
+    """Trained mode: width of the projected space."""
+    normalize: bool = True
+    """Scale queries and keys to unit length, so that the logit is beta times their cosine."""
+    update_steps: int = 0
+    """Hopfield updates q <- softmax(beta q K^T + class term) K of each query before the read-out."""
+    balance: Literal["prior", "none"] = "prior"
+    """"prior": add -log(class size) to each stored logit (equal class priors); "none": plain softmax."""
+    weight_decay: float = 1e-2
+    """Adam's L2 penalty; with normalised queries and keys it prunes the features that do not help."""
+
+    def validate(self) -> None:
+        super().validate()
+        require(self, "beta", self.beta > 0 and math.isfinite(self.beta), "a positive finite number")
+        require(self, "projection_dim", self.projection_dim >= 1, "an integer >= 1")
+        require(self, "update_steps", self.update_steps >= 0, "an integer >= 0")
+        require(
+            self,
+            "mode",
+            self.mode == "static" or self.projection != "none" or self.learn_beta,
+            '"static" when nothing is learned (projection="none" and learn_beta=False)',
+        )
+
+
+class HopfieldMemory(FearMemory[HopfieldConfig]):
+    """Stores the examples as modern Hopfield patterns; fear is the retrieved avoid mass."""
+
+    config_class = HopfieldConfig
+
+    def build(self, feature_dim: int) -> None:
+        config = self.config
+        trained = config.mode == "trained"
+        self.query_projection: nn.Linear | None = None
+        self.key_projection: nn.Linear | None = None
+        width = feature_dim
+        if trained and config.projection != "none":
+            width = config.projection_dim
+            self.query_projection = nn.Linear(feature_dim, width, bias=False)
+            if config.projection == "separate":
+                self.key_projection = nn.Linear(feature_dim, width, bias=False)
+        if trained and config.learn_beta:
+            self.log_beta_scale = nn.Parameter(torch.zeros(()))
+        else:
+            self.register_buffer("log_beta_scale", torch.zeros(()))
+        # The memory contents, laid out for scoring: keys_t = beta * K^T (D, N), the
+        # avoid indicator of each stored pattern (N,) and its class term (N,).
+        self.register_buffer("keys_t", torch.zeros(width, 0))
+        self.register_buffer("avoid", torch.zeros(0))
+        self.register_buffer("bias", torch.zeros(0))
+
+    # -- the public maths -------------------------------------------------------------
+
+    @property
+    def beta(self) -> float:
+        """The inverse temperature in use (the learned one once fitted)."""
+        return float(self._beta().detach())
+
+    @property
+    def stored_patterns(self) -> Tensor:
+        """The stored patterns K (N, D), in the space where queries meet them (projected, normalised)."""
+        return self.keys_t.T / self._beta().detach()
+
+    def queries(self, features: Tensor) -> Tensor:
+        """State patterns of encoded observations (B, F): projected and normalised as configured."""
+        if self.query_projection is not None:
+            features = nn.functional.linear(features, self.query_projection.weight)
+        if self.config.normalize:
+            features = nn.functional.normalize(features, dim=1, eps=_NORM_EPS)
+        return features
+
+    def keys(self, features: Tensor) -> Tensor:
+        """Stored-pattern form of encoded examples (N, F): projected and normalised as configured."""
+        projection = self.key_projection or self.query_projection
+        if projection is not None:
+            features = nn.functional.linear(features, projection.weight)
+        if self.config.normalize:
+            features = nn.functional.normalize(features, dim=1, eps=_NORM_EPS)
+        return features
+
+    def class_term(self, labels: Tensor) -> Tensor | None:
+        """The log-prior correction -log n_{y_i} of each stored pattern (None when balance is off)."""
+        if self.config.balance == "none":
+            return None
+        counts = torch.bincount(labels, minlength=2).clamp_min(1).to(torch.float32)
+        return -torch.log(counts)[labels]
+
+    # -- the backend ---------------------------------------------------------------------
+
+    def _beta(self) -> Tensor:
+        return self.config.beta * self.log_beta_scale.exp()
+
+    def _episode(self, support_x: Tensor, support_y: Tensor, query_x: Tensor) -> Tensor:
+        values = nn.functional.one_hot(support_y, 2).to(support_x.dtype)
+        _, retrieved = retrieve(
+            self.keys(support_x),
+            self.queries(query_x),
+            values,
+            beta=self._beta(),
+            update_steps=self.config.update_steps,
+            bias=self.class_term(support_y),
+        )
+        return retrieved[:, 1]
+
+    def fit_features(self, train: Examples, heldout: Examples) -> list[dict[str, float]] | None:
+        history = None
+        learned = [p for p in self.parameters() if p.requires_grad]
+        if learned:
+            result = train_episodes(self._episode, learned, train, heldout, self.config)
+            history = result.history
+            self.fit_details.update(result.details())
+        with torch.no_grad():
+            beta = self._beta()
+            self.keys_t = (beta * self.keys(train.features)).T.contiguous()
+            self.avoid = (train.labels == 1).to(self.keys_t.dtype)
+            term = self.class_term(train.labels)
+            self.bias = torch.zeros_like(self.avoid) if term is None else term.to(self.keys_t.dtype)
+        self.fit_details["mode"] = self.config.mode
+        self.fit_details["beta"] = round(self.beta, 4)
+        self.fit_details["stored_patterns"] = len(train)
+        return history
+
+    def score(self, features: Tensor) -> Tensor:
+        if self.config.update_steps:
+            values = torch.stack([1.0 - self.avoid, self.avoid], dim=1)
+            _, retrieved = retrieve(
+                self.stored_patterns,
+                self.queries(features),
+                values,
+                beta=self._beta(),
+                update_steps=self.config.update_steps,
+                bias=self.bias,
+            )
+            return retrieved[:, 1]
+        # The read-out of retrieve() with beta folded into the stored keys, in as few
+        # operations as it takes: this runs on every environment step.
+        query = features
+        if self.query_projection is not None:
+            query = nn.functional.linear(query, self.query_projection.weight)
+        if self.config.normalize:
+            norm = torch.linalg.vector_norm(query, dim=1, keepdim=True).clamp_min_(_NORM_EPS)
+            logits = torch.addcdiv(self.bias, query @ self.keys_t, norm)
+        else:
+            logits = torch.addmm(self.bias, query, self.keys_t)
+        return torch.softmax(logits, dim=1) @ self.avoid

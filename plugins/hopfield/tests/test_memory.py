@@ -1,0 +1,314 @@
+"""The hopfield backend: accuracy of both modes, balancing, determinism, checkpoints, config, registry."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+import fir_memory
+from fir_memory import ConfigError, PhobiaDataset, create
+from fir_memory.errors import NotFittedError
+from fir_memory_hopfield import HopfieldConfig, HopfieldMemory, retrieve
+
+# -- the acceptance figures ---------------------------------------------------------------
+
+
+def test_trained_mode_is_the_default_and_clears_090_without_focus(trained):
+    memory, report = trained
+    assert memory.config.mode == "trained"
+    assert memory.config.focus_sigma is None
+    assert report.shots == 64 and report.heldout_size == 512
+    assert report.heldout_accuracy >= 0.90
+    assert report.balanced_accuracy >= 0.90
+
+
+def test_static_mode_with_focus_clears_095(static_focus):
+    memory, report = static_focus
+    assert list(memory.parameters()) == []
+    assert report.heldout_accuracy >= 0.95
+
+
+def test_training_is_what_lifts_the_plain_encoder(phobia, trained):
+    # Same data, same plain one-hot: store-and-retrieve alone is dominated by the room layout.
+    train, heldout = phobia
+    static = create("hopfield", mode="static").fit(train, seed=0, heldout=heldout)
+    assert static.heldout_accuracy < 0.85
+    assert trained[1].heldout_accuracy - static.heldout_accuracy > 0.1
+
+
+def test_trained_projection_learns_to_look_at_the_front_cell(trained):
+    memory, _ = trained
+    weight = memory.query_projection.weight.detach()  # (D, 7 * 7 * 11)
+    per_cell = weight.pow(2).sum(dim=0).view(7, 7, -1).sum(dim=2)  # [x, y]
+    share = per_cell / per_cell.sum()
+    assert share.argmax() == 3 * 7 + 5  # the cell in front of the agent, image[3, 5]
+    assert share[3, 5] > 0.25  # against 1/49 for an even spread
+
+
+def test_report_details_and_history(trained, static_focus):
+    _, report = trained
+    assert report.details["mode"] == "trained"
+    assert report.details["stored_patterns"] == 128
+    assert report.details["episodes_run"] == 400
+    assert report.details["beta"] > 0
+    assert len(report.history) == 40 and report.history[-1]["episode"] == 400
+    _, static = static_focus
+    assert static.details == {"mode": "static", "beta": 8.0, "stored_patterns": 128}
+    assert static.history == []
+
+
+# -- class balancing ------------------------------------------------------------------------
+
+
+def test_balancing_keeps_few_avoid_patterns_from_being_drowned(phobia):
+    train, heldout = phobia
+    avoid = np.flatnonzero(heldout.labels == 1)[:5]
+    other = np.flatnonzero(heldout.labels == 0)[:100]
+    lopsided = heldout.subset(np.concatenate([avoid, other]))
+    queries = train.subset(train.labels == 1)
+    others = train.subset(train.labels == 0)
+    fear = {}
+    for balance in ("prior", "none"):
+        memory = create("hopfield", mode="static", focus_sigma=1.0, balance=balance)
+        memory.fit(lopsided, seed=0, heldout=train)
+        fear[balance] = memory.fear_of(queries.obs)
+        if balance == "prior":
+            assert (memory.fear_of(others.obs) < 0.5).mean() >= 0.95
+    assert (fear["prior"] >= 0.5).mean() >= 0.95
+    assert fear["prior"].mean() - fear["none"].mean() > 0.2
+
+
+def test_balanced_fear_compares_the_mean_kernel_mass_of_each_class():
+    # 2 avoid and 6 other stored vectors; fear must not depend on how many there are of each.
+    generator = torch.Generator().manual_seed(3)
+    avoid = torch.randn(2, 5, generator=generator)
+    other = torch.randn(6, 5, generator=generator)
+    obs = torch.cat([other, avoid]).numpy()
+    labels = np.array([0] * 6 + [1] * 2)
+    data = PhobiaDataset(obs, labels)
+    queries = torch.randn(4, 5, generator=generator)
+    memory = create("hopfield", encoder="vector", mode="static", beta=2.0)
+    memory.fit(data, seed=0, heldout=data)
+    unit = torch.nn.functional.normalize
+    kernel = torch.exp(2.0 * unit(queries, dim=1) @ unit(torch.from_numpy(obs), dim=1).T).double()
+    mass_avoid, mass_other = kernel[:, 6:].mean(dim=1), kernel[:, :6].mean(dim=1)
+    expected = (mass_avoid / (mass_avoid + mass_other)).numpy()
+    np.testing.assert_allclose(memory.fear(queries.numpy()), expected, rtol=0, atol=1e-5)
+    # Writing the avoid patterns three times over leaves the balanced fear as it was.
+    tripled = PhobiaDataset(np.concatenate([obs, obs[6:], obs[6:]]), np.concatenate([labels, [1] * 4]))
+    again = create("hopfield", encoder="vector", mode="static", beta=2.0)
+    again.fit(tripled, seed=0, heldout=data)
+    np.testing.assert_allclose(again.fear(queries.numpy()), expected, rtol=0, atol=1e-5)
+
+
+# -- scoring --------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "config",
+    [
+        {},
+        {"mode": "static"},
+        {"normalize": False, "mode": "static", "beta": 0.2},
+        {"update_steps": 2, "episodes": 20},
+        {"projection": "separate", "episodes": 20},
+        {"balance": "none", "episodes": 20},
+    ],
+    ids=["trained", "static", "unnormalised", "update-steps", "separate", "unbalanced"],
+)
+def test_score_is_the_retrieval_of_the_stored_patterns(phobia, trained, config):
+    train, heldout = phobia
+    if config:
+        memory = create("hopfield", **config)
+        memory.fit(train, seed=0, heldout=heldout)
+    else:
+        memory = trained[0]
+    batch, _ = memory.encoder.batch(heldout.obs[:40])
+    features = memory.encoder.encode(batch)
+    with torch.no_grad():
+        values = torch.stack([1 - memory.avoid, memory.avoid], dim=1)
+        _, retrieved = retrieve(
+            memory.stored_patterns.double(),
+            memory.queries(features).double(),
+            values.double(),
+            beta=memory.beta,
+            update_steps=memory.config.update_steps,
+            bias=memory.bias.double(),
+        )
+    np.testing.assert_allclose(memory.fear(heldout.obs[:40]), retrieved[:, 1].numpy(), rtol=0, atol=1e-5)
+
+
+def test_a_batch_scores_like_its_observations_one_by_one(trained, phobia):
+    memory, _ = trained
+    obs = phobia[1].obs[:8]
+    batch = memory.fear(obs)
+    assert batch.shape == (8,) and batch.dtype == np.float32
+    assert ((batch >= 0) & (batch <= 1)).all()
+    single = np.array([memory.fear(one) for one in obs])
+    np.testing.assert_allclose(batch, single, rtol=0, atol=1e-6)
+    assert isinstance(memory.fear(obs[0]), float)
+
+
+def test_stored_keys_are_precomputed_and_scaled_by_beta(trained):
+    memory, _ = trained
+    assert memory.keys_t.shape == (64, 128)
+    norms = memory.stored_patterns.norm(dim=1)
+    torch.testing.assert_close(norms, torch.ones(128), rtol=0, atol=1e-5)
+    assert math.isclose(memory.keys_t.norm(dim=0)[0].item(), memory.beta, rel_tol=1e-5)
+
+
+def test_a_zero_query_gives_a_finite_fear():
+    data = PhobiaDataset(np.eye(4, dtype=np.float32), np.array([0, 1, 0, 1]))
+    memory = create("hopfield", encoder="vector", mode="static")
+    memory.fit(data, seed=0, heldout=data)
+    assert memory.fear(np.zeros(4, dtype=np.float32)) == pytest.approx(0.5)
+
+
+def test_scoring_before_fit_is_refused():
+    with pytest.raises(NotFittedError):
+        create("hopfield").fear(np.zeros((7, 7, 3), dtype=np.uint8))
+
+
+# -- determinism and checkpoints ------------------------------------------------------------
+
+
+def test_same_seed_same_fear_other_seed_other_memory(phobia):
+    train, heldout = phobia
+    fear = {}
+    for name, seed in (("first", 0), ("again", 0), ("other", 1)):
+        memory = create("hopfield", episodes=40)
+        memory.fit(train, seed=seed, heldout=heldout)
+        fear[name] = memory.fear(heldout.obs)
+    np.testing.assert_array_equal(fear["again"], fear["first"])
+    assert np.abs(fear["other"] - fear["first"]).max() > 1e-3
+
+
+def test_fit_leaves_the_global_rng_alone(phobia):
+    train, heldout = phobia
+    memory = create("hopfield", episodes=5)  # construction initialises the projection
+    torch.manual_seed(123)
+    expected = torch.rand(3)
+    torch.manual_seed(123)
+    memory.fit(train, seed=0, heldout=heldout)
+    torch.testing.assert_close(torch.rand(3), expected)
+
+
+@pytest.mark.parametrize(
+    "config",
+    [
+        {},
+        {"mode": "static", "focus_sigma": 1.0},
+        {"projection": "separate", "update_steps": 1, "episodes": 20},
+    ],
+    ids=["trained", "static-focus", "separate-update"],
+)
+def test_saved_and_loaded_memory_gives_identical_fear(tmp_path, phobia, trained, config):
+    train, heldout = phobia
+    if config:
+        memory = create("hopfield", **config)
+        memory.fit(train, seed=0, heldout=heldout)
+    else:
+        memory = trained[0]
+    path = tmp_path / "hopfield.safetensors"
+    memory.save(path)
+    loaded = fir_memory.load(path)
+    assert isinstance(loaded, HopfieldMemory)
+    assert loaded.config == memory.config
+    assert loaded.keys_t.shape == memory.keys_t.shape
+    assert loaded.beta == memory.beta
+    np.testing.assert_array_equal(loaded.fear(heldout.obs), memory.fear(heldout.obs))
+
+
+def test_vector_encoder_memory_round_trips(tmp_path):
+    generator = np.random.default_rng(0)
+    obs = np.concatenate([generator.normal(1.0, 1.0, (20, 6)), generator.normal(-1.0, 1.0, (20, 6))])
+    data = PhobiaDataset(obs.astype(np.float32), np.array([1] * 20 + [0] * 20))
+    memory = create("hopfield", encoder="vector", episodes=30, projection_dim=4)
+    report = memory.fit(data, seed=0)
+    assert report.heldout_accuracy >= 0.85
+    path = tmp_path / "vector.safetensors"
+    memory.save(path)
+    loaded = HopfieldMemory.load(path)
+    assert loaded.encoder.feature_dim == 6
+    np.testing.assert_array_equal(loaded.fear(obs.astype(np.float32)), memory.fear(obs.astype(np.float32)))
+
+
+# -- config ---------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("values", "field"),
+    [
+        ({"beta": 0.0}, "beta"),
+        ({"beta": -1.0}, "beta"),
+        ({"beta": math.inf}, "beta"),
+        ({"beta": "8"}, "beta"),
+        ({"projection_dim": 0}, "projection_dim"),
+        ({"update_steps": -1}, "update_steps"),
+        ({"update_steps": 1.5}, "update_steps"),
+        ({"mode": "learned"}, "mode"),
+        ({"projection": "tied"}, "projection"),
+        ({"balance": "reweight"}, "balance"),
+        ({"normalize": 1}, "normalize"),
+        ({"projection": "none", "learn_beta": False}, "mode"),
+        ({"weight_decay": -0.1}, "weight_decay"),
+        ({"episodes": -1}, "episodes"),
+        ({"focus_sigma": 0.0}, "focus_sigma"),
+        ({"temperature": 1.0}, "temperature"),
+    ],
+)
+def test_bad_config_names_the_field(values, field):
+    with pytest.raises(ConfigError) as caught:
+        create("hopfield", **values)
+    assert caught.value.field == field
+    assert field in str(caught.value)
+
+
+def test_static_mode_learns_nothing_whatever_the_training_fields_say(phobia):
+    train, heldout = phobia
+    memory = create("hopfield", mode="static", projection="separate", learn_beta=True, beta=3.0)
+    report = memory.fit(train, seed=0, heldout=heldout)
+    assert list(memory.parameters()) == []
+    assert memory.query_projection is None and memory.beta == 3.0
+    assert report.history == [] and "episodes_run" not in report.details
+
+
+def test_fixed_beta_stays_fixed_while_the_projection_learns(phobia):
+    train, heldout = phobia
+    memory = create("hopfield", learn_beta=False, beta=5.0, episodes=20)
+    memory.fit(train, seed=0, heldout=heldout)
+    assert memory.beta == 5.0
+    assert [name for name, _ in memory.named_parameters()] == ["query_projection.weight"]
+
+
+def test_learned_beta_alone_is_a_trained_mode(phobia):
+    train, heldout = phobia
+    memory = create("hopfield", projection="none", beta=2.0, episodes=30, weight_decay=0.0)
+    memory.fit(train, seed=0, heldout=heldout)
+    assert [name for name, _ in memory.named_parameters()] == ["log_beta_scale"]
+    assert memory.beta > 0 and memory.beta != 2.0
+
+
+def test_defaults():
+    config = HopfieldConfig()
+    assert (config.mode, config.projection, config.balance, config.update_steps) == (
+        "trained",
+        "shared",
+        "prior",
+        0,
+    )
+    assert config.weight_decay == 1e-2  # the plugin's default, not the shared loop's 0
+
+
+# -- registry -------------------------------------------------------------------------------
+
+
+def test_entry_point_is_discovered():
+    records = {info.name: info for info in fir_memory.list_backends()}
+    assert records["hopfield"].distribution == "fir-memory-hopfield"
+    assert records["hopfield"].value == "fir_memory_hopfield.memory:HopfieldMemory"
+    memory = create("hopfield")
+    assert type(memory) is HopfieldMemory and memory.name == "hopfield"
