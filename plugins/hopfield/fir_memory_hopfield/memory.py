@@ -35,33 +35,37 @@ Two modes, chosen by ``mode``:
   keys, or one each) and, optionally, a learned beta are trained few-shot with
   the library's shared episodic loop (:func:`fir_memory.training.train_episodes`):
   each episode stores a support set drawn from the examples and scores a query
-  set drawn apart from it. Afterwards the memory holds all the examples, projected.
-  This is the mode that learns *where to look*: on Empty-room data with the plain
-  one-hot encoder it puts most of the projection's weight on the cell in front
-  of the agent, which is where the answer is, and reaches 0.98-1.0 held-out
-  accuracy where store-and-retrieve reaches 0.64-0.77. The weight decay
-  (default 1e-2) is what does it: queries and keys are normalised, so the
+  set drawn apart from it. Afterwards the memory holds all the examples,
+  projected. This is the mode that learns *where to look*: on Empty-room data
+  with the plain one-hot encoder it puts about half of the projection's weight
+  (0.45-0.58 over five seeds, against 1/49 for an even spread) on the cell in
+  front of the agent, which is where the answer is, and reaches 0.99-1.0
+  held-out accuracy where store-and-retrieve reaches 0.64-0.77. The weight
+  decay (default 1e-2) is what does it: queries and keys are normalised, so the
   logits do not depend on the projection's scale, and decay shrinks the weight
-  of every feature that does not help (without it, 0.93-0.98). Cost: about one
-  to two seconds of fitting on a CPU (400 Adam steps), and one (B, F) x (F, D)
+  of every feature that does not help (without it: 0.93-0.98). Cost: about one
+  to two CPU seconds of fitting (400 Adam steps), and a (B, F) x (F, D)
   product more per score.
 - ``"static"``. No learned parameters: the encoded examples are the stored
   patterns and beta is fixed, which is modern Hopfield retrieval exactly as in
-  the paper. Fitting is a write (milliseconds) and the fear is reproducible
-  from the examples alone, so it is the reference against which training is
-  judged, and the right choice when the encoder already says what matters
-  (``focus_sigma=1.0`` gives 1.0 held-out accuracy). With the plain one-hot
-  the room's layout dominates the similarity and it is no better than kNN.
+  the paper. Fitting is a write (milliseconds) and the fear follows from the
+  examples alone, so it is the reference against which training is judged, and
+  the right choice when the encoder already says what matters
+  (``focus_sigma=1.0`` gives 1.0 held-out accuracy). With the plain one-hot the
+  room's layout dominates the similarity and it is no better than kNN. The
+  fields of the trained mode (projection, learn_beta, the episodic loop's) are
+  not used.
 
-Beta. Fixed in static mode. Where it is learned, beta = beta_0 * exp(s) with s
-a parameter starting at 0: always positive, and Adam's weight decay pulls it
-back towards the configured beta_0 rather than towards an arbitrary value.
+Beta. Fixed in static mode and with ``learn_beta=False``. Where it is learned,
+beta = beta_0 * exp(s) with s a parameter starting at 0: always positive, and
+Adam's weight decay (which the shared loop applies to every parameter) pulls it
+back towards the configured beta_0 rather than towards beta = 1.
 
-Scoring is one pass for the whole batch: what can be computed at fit time is
-(the projected, normalised keys are stored already multiplied by beta and
-transposed, the avoid column and the class term are kept as vectors), so that
-a score is a projection, a norm, one product with the keys, one softmax and one
-matrix-vector product.
+Scoring is one pass for the whole batch, and what can be computed at fit time
+is: the keys are stored projected, normalised, multiplied by beta and
+transposed, the avoid column and the class term as vectors. A score is then a
+projection, a norm, one product with the keys, one softmax and one
+matrix-vector product; each update step adds a softmax and two products.
 """
 
 from __future__ import annotations
@@ -216,25 +220,24 @@ class HopfieldMemory(FearMemory[HopfieldConfig]):
         return history
 
     def score(self, features: Tensor) -> Tensor:
-        if self.config.update_steps:
-            values = torch.stack([1.0 - self.avoid, self.avoid], dim=1)
-            _, retrieved = retrieve(
-                self.stored_patterns,
-                self.queries(features),
-                values,
-                beta=self._beta(),
-                update_steps=self.config.update_steps,
-                bias=self.bias,
-            )
-            return retrieved[:, 1]
-        # The read-out of retrieve() with beta folded into the stored keys, in as few
+        # retrieve() with beta folded into the stored keys (keys_t = beta K^T), in as few
         # operations as it takes: this runs on every environment step.
         query = features
         if self.query_projection is not None:
             query = nn.functional.linear(query, self.query_projection.weight)
+        norm = None
         if self.config.normalize:
             norm = torch.linalg.vector_norm(query, dim=1, keepdim=True).clamp_min_(_NORM_EPS)
-            logits = torch.addcdiv(self.bias, query @ self.keys_t, norm)
-        else:
+        if self.config.update_steps:
+            if norm is not None:
+                query = query / norm
+                norm = None
+            inverse_beta = 1.0 / float(self._beta())
+            for _ in range(self.config.update_steps):
+                association = torch.softmax(torch.addmm(self.bias, query, self.keys_t), dim=1)
+                query = (association @ self.keys_t.T).mul_(inverse_beta)
+        if norm is None:
             logits = torch.addmm(self.bias, query, self.keys_t)
+        else:
+            logits = torch.addcdiv(self.bias, query @ self.keys_t, norm)
         return torch.softmax(logits, dim=1) @ self.avoid
