@@ -170,7 +170,7 @@ class HopfieldMemory(FearMemory[HopfieldConfig]):
 
     def keys(self, features: Tensor) -> Tensor:
         """Stored-pattern form of encoded examples (N, F): projected and normalised as configured."""
-        projection = self.key_projection or self.query_projection
+        projection = self.query_projection if self.key_projection is None else self.key_projection
         if projection is not None:
             features = nn.functional.linear(features, projection.weight)
         if self.config.normalize:
