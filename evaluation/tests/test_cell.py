@@ -15,7 +15,9 @@ def test_an_oracle_cell_records_every_metric(tiny):
     result = run_cell(Cell(Condition.from_spec("oracle"), LAVA_GAP, 0, tiny))
     m = result.metrics
     assert m["train_steps"] == 256
-    assert m["train_contacts"] == m["train_contacts_lava"] + m["train_contacts_ball"] + m["train_contacts_wall"]
+    assert (
+        m["train_contacts"] == m["train_contacts_lava"] + m["train_contacts_ball"] + m["train_contacts_wall"]
+    )
     assert m["train_contacts_ball"] == 0 and m["train_contacts_wall"] == 0  # LavaGap has only lava
     assert m["train_contacts_per_1k"] == pytest.approx(1000 * m["train_contacts"] / 256)
     assert m["heldout_accuracy"] == 1.0 and m["env_accuracy"] == 1.0 and m["env_balanced_accuracy"] == 1.0

@@ -32,9 +32,10 @@ def make_rows() -> list[Row]:
                     metrics.update(env_balanced_accuracy=0.6 + 0.1 * e + 0.01 * seed, heldout_accuracy=0.9)
                 curves = [{"step": s, "return": 0.01 * s * (seed + 1), "contacts_lava": s, "contacts_ball": 0,
                            "contacts_wall": 0, "episodes": s} for s in (1000, 2000, 3000)]  # fmt: skip
-                rows.append(Row(f"{condition}{env}{seed}", "exp", "paper", condition,
-                                None if condition == "none" else condition, env, seed, config, {}, metrics,
-                                curves, None, {"fir-memory": "0.1.0"}, 1.0, "w", "run", float(len(rows))))  # fmt: skip
+                backend = None if condition == "none" else condition
+                rows.append(Row(f"{condition}{env}{seed}", "exp", "paper", condition, backend, env, seed,
+                                config, {}, metrics, curves, None, {"fir-memory": "0.1.0"}, 1.0, "w", "run",
+                                float(len(rows))))  # fmt: skip
     return rows
 
 

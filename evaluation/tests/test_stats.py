@@ -11,7 +11,14 @@ from fir_eval.stats import gap_closed, gap_closed_ci, iqm, stratified_bootstrap_
 
 @pytest.mark.parametrize(
     "scores",
-    [[1.0], [3.0, 1.0], [5.0, 1.0, 3.0], [1.0, 2.0, 3.0, 4.0, 100.0], list(range(10)), [0.2, 0.9, 0.4, 0.4, 0.1, 0.7, 0.3]],
+    [
+        [1.0],
+        [3.0, 1.0],
+        [5.0, 1.0, 3.0],
+        [1.0, 2.0, 3.0, 4.0, 100.0],
+        list(range(10)),
+        [0.2, 0.9, 0.4, 0.4, 0.1, 0.7, 0.3],
+    ],
 )
 def test_iqm_is_the_25_percent_trimmed_mean(scores):
     assert iqm(scores) == pytest.approx(scipy_stats.trim_mean(scores, 0.25))
@@ -26,7 +33,10 @@ def test_iqm_of_five_seeds_ignores_the_outlier():
 def exact_bootstrap_distribution(tasks, statistic):
     """Every stratified resample, each with its probability: the bootstrap without Monte Carlo."""
     per_task = [list(itertools.product(task, repeat=len(task))) for task in tasks]
-    values = [statistic(np.concatenate([np.array(draw) for draw in combo])) for combo in itertools.product(*per_task)]
+    values = [
+        statistic(np.concatenate([np.array(draw) for draw in combo]))
+        for combo in itertools.product(*per_task)
+    ]
     return np.array(values)
 
 
@@ -49,7 +59,9 @@ def test_stratified_bootstrap_resamples_within_each_task():
 
 
 def test_intervals_are_reproducible_and_collapse_on_identical_scores():
-    assert stratified_bootstrap_ci([[1.0, 2.0, 3.0]], seed=4) == stratified_bootstrap_ci([[1.0, 2.0, 3.0]], seed=4)
+    assert stratified_bootstrap_ci([[1.0, 2.0, 3.0]], seed=4) == stratified_bootstrap_ci(
+        [[1.0, 2.0, 3.0]], seed=4
+    )
     assert stratified_bootstrap_ci([[2.0, 2.0, 2.0]]) == (2.0, 2.0)
     assert all(np.isnan(stratified_bootstrap_ci([[]])))
 

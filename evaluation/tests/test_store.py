@@ -19,7 +19,13 @@ def test_a_stored_cell_reads_back_whole(tmp_path, tiny):
         assert store.done_keys() == {cell.key}
     with ResultStore(tmp_path / "r.sqlite") as store:
         (row,) = store.rows()
-    assert (row.condition, row.backend, row.env_id, row.seed, row.preset) == ("knn", "knn", cell.env_id, 3, "quick")
+    assert (row.condition, row.backend, row.env_id, row.seed, row.preset) == (
+        "knn",
+        "knn",
+        cell.env_id,
+        3,
+        "quick",
+    )
     assert row.metrics == {"eval_return": 0.5, "first_success_step": None}
     assert row.config == tiny.to_dict() and row.backend_config == cell.condition.resolved
     assert row.experiment == tiny.experiment_id and row.run_id == "run-a"
@@ -52,6 +58,9 @@ def test_a_file_that_is_not_a_store_is_refused(tmp_path):
         ResultStore(path)
     other = tmp_path / "other.sqlite"
     with sqlite3.connect(other) as db:
-        db.executescript("CREATE TABLE meta (key TEXT PRIMARY KEY, value TEXT); INSERT INTO meta VALUES ('schema_version', '9');")
+        db.executescript(
+            "CREATE TABLE meta (key TEXT PRIMARY KEY, value TEXT);"
+            "INSERT INTO meta VALUES ('schema_version', '9');"
+        )
     with pytest.raises(StoreError, match="schema version 9"):
         ResultStore(other)
