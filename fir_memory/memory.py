@@ -115,7 +115,8 @@ class FearMemory(nn.Module, ABC, Generic[ConfigT]):
         self.backend_name: str | None = None
         self.fitted = not self.requires_fit
         if self.encoder.feature_dim is not None:
-            self.build(self.encoder.feature_dim)
+            with torch.random.fork_rng(devices=[]):  # creating a memory leaves the global RNG alone
+                self.build(self.encoder.feature_dim)
 
     # -- what a backend fills in ------------------------------------------------
 

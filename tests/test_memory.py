@@ -101,3 +101,22 @@ def test_the_vector_encoder_makes_the_library_usable_beyond_minigrid():
         memory.fear(np.zeros((1, 5)))
     with pytest.raises(ObservationError, match="NaN"):
         memory.fear(np.array([np.nan, 0.0, 0.0]))
+
+
+def test_creating_a_memory_leaves_the_global_rng_alone():
+    from fir_memory.training import EpisodicConfig
+
+    class Learned(fir_memory.FearMemory[EpisodicConfig]):
+        config_class = EpisodicConfig
+
+        def build(self, feature_dim):
+            self.layer = torch.nn.Linear(feature_dim, 4)
+
+        def score(self, features):
+            return torch.sigmoid(self.layer(features)[:, 0])
+
+    torch.manual_seed(7)
+    expected = torch.rand(1)
+    torch.manual_seed(7)
+    Learned()
+    assert torch.equal(torch.rand(1), expected)
