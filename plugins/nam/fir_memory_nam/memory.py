@@ -1,0 +1,269 @@
+"""The NAM fear memory: a neural attention memory written with the phobia examples.
+
+Each example's features ``x`` (from the shared encoder) are projected to a key
+``k = unit(W x + b)``; its value is the one-hot of its label (other, avoid). The
+examples are written into a memory matrix ``M`` of shape (2, key_dim) with the
+NAM rule ``M <- M + p_w v k^T - p_e (M k) k^T`` (see :mod:`fir_memory_nam.primitives`).
+With the default ``p_w = p_e = 1`` each write replaces what the memory returned
+for its key by the example's label (a delta rule); with ``p_e = 0`` the memory is
+the plain sum of outer products, whose rows are the class sums of the keys.
+
+The fear of ``x`` reads ``r = M q`` with ``q = unit(W x + b)`` and normalises it across
+the two classes with a softmax: ``fear = softmax(scale * r)[avoid]``.
+
+Class counts are taken into account when writing (``balance="resample"``, the
+default): the smaller class's examples are written again, each as often as the
+others (to within one), until both classes have as many writes as the larger one,
+all in one shuffled sequence. For the additive memory (no erase) this is the same
+as weighting each class's read-out by ``n_max / n_c``; with erase it also keeps
+the few examples of a rare class from being overwritten by the many of the other.
+``balance="weight"`` instead weights the read-out by ``mean(n) / n_c`` (``n_c`` the
+class's written mass), exact for the additive memory but an over-correction for
+the erasing one; ``"none"`` lets the counts speak. On balanced data all three agree.
+
+Fitting has two stages, both run by the shared loop
+:func:`fir_memory.training.train_episodes` (each episode writes its support set
+into an empty memory and reads the queries): the key projection and the scale are
+trained from a low initial scale (a soft read-out, which keeps every example in
+the loss and gave the best held-out and transfer accuracy), then the scale alone is
+calibrated on further episodes so that fear is near 0 or 1 where the memory is
+sure. Then the whole phobia set is written into the saved ``M``. ``score`` folds
+the read into the key projection at fit time, so that an environment step costs
+the encoding, one matrix product, a norm and a sigmoid.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from typing import Literal
+
+import torch
+from torch import Tensor, nn
+
+from fir_memory import FearMemory
+from fir_memory.config import require
+from fir_memory.memory import Examples
+from fir_memory.phobia import AVOID, OTHER
+from fir_memory.training import EpisodicConfig, train_episodes
+from fir_memory_nam import primitives
+
+CLASSES = 2
+"""Value width: the one-hot of other (0) and avoid (1)."""
+
+
+@dataclass
+class NAMConfig(EpisodicConfig):
+    """Settings of the neural attention memory (and, inherited, of its few-shot training)."""
+
+    key_dim: int = 64
+    """Width of the learned keys (columns of the memory matrix)."""
+    key_bias: bool = True
+    """Give the key projection W x + b a bias b."""
+    write_probability: float = 1.0
+    """p_w of every write, in (0, 1]."""
+    erase_probability: float = 1.0
+    """p_e of every write, in [0, 1]: 1 replaces what was stored under the key, 0 only adds (order-free)."""
+    write_order: Literal["random", "given"] = "random"
+    """Order of the writes (it matters only with erase): shuffled under the fit's seed, or as given."""
+    write_mode: Literal["parallel", "sequential"] = "parallel"
+    """Batched writes (a matmul, with erase a triangular solve) or the exact step-by-step recurrence."""
+    balance: Literal["resample", "weight", "none"] = "resample"
+    """Against class imbalance: rewrite the smaller class up to the larger's count, weight reads, or not."""
+    scale: float = 1.0
+    """Initial read-out scale (inverse softmax temperature)."""
+    learn_scale: bool = True
+    """Train the read-out scale with the key projection and calibrate it afterwards."""
+    calibration_episodes: int = 100
+    """Episodes that train the scale alone after the key projection (0 skips the calibration)."""
+    calibration_learning_rate: float = 0.05
+    """Adam's step size for the calibration of the scale."""
+
+    def validate(self) -> None:
+        super().validate()
+        require(self, "key_dim", self.key_dim >= 1, "an integer >= 1")
+        require(self, "write_probability", 0 < self.write_probability <= 1, "a probability in (0, 1]")
+        require(self, "erase_probability", 0 <= self.erase_probability <= 1, "a probability in [0, 1]")
+        require(self, "scale", 0 < self.scale < math.inf, "a positive finite number")
+        require(self, "calibration_episodes", self.calibration_episodes >= 0, "an integer >= 0")
+        require(self, "calibration_learning_rate", self.calibration_learning_rate > 0, "a positive number")
+
+
+def balance_weights(mass: Tensor) -> Tensor:
+    """``mean(n) / n_c`` for the written mass ``n`` (2,) of each class: 1 on balanced data."""
+    return mass.mean() / mass.clamp_min(primitives.EPS)
+
+
+def write_schedule(labels: Tensor, *, resample: bool, shuffle: bool) -> Tensor:
+    """The order in which to write examples with ``labels`` (N,): indices into them.
+
+    Args:
+        labels: the examples' labels, 0 or 1.
+        resample: repeat the smaller class's examples (cycling through them in a random
+            order, so each is written as often as the others to within one) until both
+            classes have as many entries as the larger one.
+        shuffle: put the entries in random order (torch's global RNG); otherwise the
+            examples keep their order and the repetitions follow them.
+
+    Returns:
+        (W,) indices, W = N without resampling, 2 * n_max with it.
+    """
+    if not resample:
+        if shuffle:
+            return torch.randperm(len(labels), device=labels.device)
+        return torch.arange(len(labels), device=labels.device)
+    largest = int(torch.bincount(labels, minlength=CLASSES).max())
+    index = torch.arange(len(labels), device=labels.device)
+    chosen = [index]
+    for cls in range(CLASSES):
+        members = index[labels == cls]
+        if len(members) == 0:
+            continue
+        cycle = members[torch.randperm(len(members), device=labels.device)] if shuffle else members
+        chosen.append(cycle[torch.arange(largest - len(members), device=labels.device) % len(members)])
+    schedule = torch.cat(chosen)
+    if shuffle:
+        return schedule[torch.randperm(len(schedule), device=labels.device)]
+    return schedule
+
+
+def class_fear(readout: Tensor, mass: Tensor, scale: Tensor | float, balance: bool = False) -> Tensor:
+    """Fear from a read-out: the avoid share of the softmax across classes.
+
+    Args:
+        readout: (..., 2) memory read-outs ``M q`` (other, avoid).
+        mass: (2,) written mass of each class.
+        scale: the softmax's inverse temperature.
+        balance: weight each class's read-out by :func:`balance_weights` first.
+
+    Returns:
+        (...,) fear in [0, 1].
+    """
+    if balance:
+        readout = readout * balance_weights(mass)
+    return torch.softmax(scale * readout, dim=-1)[..., AVOID]
+
+
+class NAMMemory(FearMemory[NAMConfig]):
+    """Neural attention memory: learned keys, one-hot label values, class-balanced read-out."""
+
+    config_class = NAMConfig
+
+    def build(self, feature_dim: int) -> None:
+        config = self.config
+        self.key = nn.Linear(feature_dim, config.key_dim, bias=config.key_bias)
+        self.log_scale = nn.Parameter(torch.tensor(math.log(config.scale)), requires_grad=config.learn_scale)
+        self.register_buffer("memory", torch.zeros(CLASSES, config.key_dim))
+        self.register_buffer("class_mass", torch.zeros(CLASSES))
+        # The read folded into the key projection (see _fold_readout): [W^T | W^T d] and [b | b . d].
+        self.register_buffer("readout_weight", torch.zeros(feature_dim, config.key_dim + 1))
+        self.register_buffer("readout_bias", torch.zeros(config.key_dim + 1))
+
+    # -- the memory -------------------------------------------------------------
+
+    def keys(self, features: Tensor) -> Tensor:
+        """Unnormalised keys (and queries) ``W x + b`` of features (N, F): (N, key_dim)."""
+        return self.key(features)
+
+    def write_examples(self, keys: Tensor, labels: Tensor) -> tuple[Tensor, Tensor]:
+        """A fresh memory with ``keys`` (N, key_dim) written in order, values the one-hot ``labels``.
+
+        Returns:
+            The memory (2, key_dim) and the written mass of each class (2,).
+        """
+        config = self.config
+        values = nn.functional.one_hot(labels, CLASSES).to(keys.dtype)
+        empty = keys.new_zeros(CLASSES, keys.shape[-1])
+        writer = primitives.write_parallel if config.write_mode == "parallel" else primitives.write_sequence
+        memory = writer(empty, keys, values, config.write_probability, config.erase_probability)
+        return memory, values.sum(dim=0) * config.write_probability
+
+    def read_fear(self, memory: Tensor, mass: Tensor, queries: Tensor) -> Tensor:
+        """Fear of unnormalised queries (B, key_dim) read from ``memory``: (B,). The unfolded read."""
+        readout = primitives.read(memory, queries)
+        return class_fear(readout, mass, self.log_scale.exp(), self.config.balance == "weight")
+
+    def memorise(self, keys: Tensor, labels: Tensor) -> tuple[Tensor, Tensor]:
+        """Write a set of examples as the config says: balanced, in order, into a fresh memory.
+
+        Uses torch's global RNG (seeded by :meth:`fit`) for the order and the repetitions.
+
+        Returns:
+            The memory (2, key_dim) and the written mass of each class (2,).
+        """
+        config = self.config
+        shuffle = config.write_order == "random" and (
+            config.erase_probability > 0 or config.balance == "resample"
+        )
+        schedule = write_schedule(labels, resample=config.balance == "resample", shuffle=shuffle)
+        return self.write_examples(keys[schedule], labels[schedule])
+
+    def episode(self, support_x: Tensor, support_y: Tensor, query_x: Tensor) -> Tensor:
+        """One support/query episode: write the support set into an empty memory, read the queries."""
+        memory, mass = self.memorise(self.keys(support_x), support_y)
+        return self.read_fear(memory, mass, self.keys(query_x))
+
+    # -- the backend ------------------------------------------------------------
+
+    def fit_features(self, train: Examples, heldout: Examples) -> list[dict[str, float]]:
+        config = self.config
+        result = train_episodes(self.episode, self.parameters(), train, heldout, config)
+        calibrated = 0
+        if config.learn_scale and config.calibration_episodes > 0:
+            calibration = dataclasses.replace(
+                config,
+                episodes=config.calibration_episodes,
+                learning_rate=config.calibration_learning_rate,
+                weight_decay=0.0,
+                eval_every=config.calibration_episodes,
+                target_accuracy=None,
+            )
+            frozen = [p for p in self.key.parameters() if p.requires_grad]
+            for parameter in frozen:
+                parameter.requires_grad_(False)
+            try:
+                run = train_episodes(self.episode, [self.log_scale], train, heldout, calibration)
+            finally:
+                for parameter in frozen:
+                    parameter.requires_grad_(True)
+            calibrated = run.episodes_run
+        with torch.no_grad():
+            memory, mass = self.memorise(self.keys(train.features), train.labels)
+            self.memory.copy_(memory)
+            self.class_mass.copy_(mass)
+            self._fold_readout()
+        counts = torch.bincount(train.labels, minlength=CLASSES)
+        self.fit_details = {
+            **result.details(),
+            "calibration_episodes_run": calibrated,
+            "scale": round(float(self.log_scale.detach().exp()), 4),
+            "examples_avoid": int(counts[AVOID]),
+            "examples_other": int(counts[OTHER]),
+            "writes_avoid": round(float(mass[AVOID]) / config.write_probability),
+            "writes_other": round(float(mass[OTHER]) / config.write_probability),
+        }
+        return result.history
+
+    @torch.no_grad()
+    def _fold_readout(self) -> None:
+        """Precompute score's one matrix product from ``M``, the class mass and the key projection.
+
+        With ``h = W x + b`` and ``d = scale * (w_avoid M[avoid] - w_other M[other])``, ``w``
+        the balance weights (1 unless ``balance="weight"``), the two-class softmax of the
+        read-out of ``q = h / |h|`` is ``sigmoid(h . d / |h|)``, and
+        ``x @ [W^T | W^T d] + [b | b . d]`` gives ``h`` and ``h . d`` at once.
+        """
+        rows = self.memory
+        if self.config.balance == "weight":
+            rows = rows * balance_weights(self.class_mass).unsqueeze(1)
+        direction = self.log_scale.exp() * (rows[AVOID] - rows[OTHER])
+        weight = self.key.weight.T
+        bias = self.key.bias if self.key.bias is not None else weight.new_zeros(weight.shape[1])
+        self.readout_weight.copy_(torch.cat([weight, (weight @ direction).unsqueeze(1)], dim=1))
+        self.readout_bias.copy_(torch.cat([bias, (bias @ direction).unsqueeze(0)]))
+
+    def score(self, features: Tensor) -> Tensor:
+        out = torch.addmm(self.readout_bias, features, self.readout_weight)
+        norm = torch.linalg.vector_norm(out[:, :-1], dim=1).clamp_min_(primitives.EPS)
+        return torch.sigmoid(out[:, -1] / norm)
