@@ -19,7 +19,7 @@ as weighting each class's read-out by ``n_max / n_c``; with erase it also keeps
 the few examples of a rare class from being overwritten by the many of the other.
 ``balance="weight"`` instead weights the read-out by ``mean(n) / n_c`` (``n_c`` the
 class's written mass), exact for the additive memory but an over-correction for
-the erasing one; ``"none"`` lets the counts speak. On balanced data all three agree.
+the erasing one; ``"off"`` lets the counts speak. On balanced data all three agree.
 
 Fitting has two stages, both run by the shared loop
 :func:`fir_memory.training.train_episodes` (each episode writes its support set
@@ -69,7 +69,7 @@ class NAMConfig(EpisodicConfig):
     """Order of the writes (it matters only with erase): shuffled under the fit's seed, or as given."""
     write_mode: Literal["parallel", "sequential"] = "parallel"
     """Batched writes (a matmul, with erase a triangular solve) or the exact step-by-step recurrence."""
-    balance: Literal["resample", "weight", "none"] = "resample"
+    balance: Literal["resample", "weight", "off"] = "resample"
     """Against class imbalance: rewrite the smaller class up to the larger's count, weight reads, or not."""
     scale: float = 1.0
     """Initial read-out scale (inverse softmax temperature)."""

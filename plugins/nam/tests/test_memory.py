@@ -127,16 +127,16 @@ def test_class_counts_do_not_decide_the_answer(
             fitted, NAMConfig(erase_probability=erase, balance=balance), imbalanced, heldout
         )
         for erase in (0.0, 1.0)
-        for balance in ("resample", "weight", "none")
+        for balance in ("resample", "weight", "off")
     }
     # The additive memory sums 100 "other" keys against 5 "avoid" ones: unbalanced, the
     # count decides and nothing is feared; both remedies fix it.
-    assert accuracy[0.0, "none"] <= 0.6, accuracy
+    assert accuracy[0.0, "off"] <= 0.6, accuracy
     assert accuracy[0.0, "resample"] >= 0.9 and accuracy[0.0, "weight"] >= 0.9, accuracy
     # The erasing memory (the default) suffers less, but resampling still helps, while
     # weighting the read-out by 20 over-corrects.
     assert accuracy[1.0, "resample"] >= 0.95, accuracy
-    assert accuracy[1.0, "resample"] > accuracy[1.0, "none"], accuracy
+    assert accuracy[1.0, "resample"] > accuracy[1.0, "off"], accuracy
     assert accuracy[1.0, "resample"] > accuracy[1.0, "weight"] + 0.05, accuracy
 
 
