@@ -38,16 +38,21 @@ def test_score_equals_the_unfolded_read_of_the_memory_matrix(
     assert float(other.median()) < 0.05 and float(avoid.median()) > 0.95
 
 
-def test_the_memory_holds_the_labels_written_last(
+def test_the_erasing_memory_returns_the_label_written_last(
     fitted: NAMMemory, phobia: tuple[PhobiaDataset, PhobiaDataset]
 ) -> None:
-    # With p_w = p_e = 1 a write returns its own one-hot value (up to rounding).
+    # With p_w = p_e = 1 the last write replaces whatever its key read before, so the
+    # whole training set written in order reads back the last example's one-hot label,
+    # while earlier examples are partly overwritten by the later ones.
     train, _ = phobia
-    features = fitted.encoder.encode(fitted.encoder.batch(train.obs[-1:])[0])
-    keys = fitted.keys(features).detach()
-    memory, _ = fitted.write_examples(keys, torch.as_tensor(train.labels[-1:]))
-    expected = torch.nn.functional.one_hot(torch.as_tensor(train.labels[-1:]), 2).float()
-    assert_close(read(memory, keys), expected, atol=1e-5, rtol=0)
+    examples = fitted._examples(train)
+    with torch.no_grad():
+        keys = fitted.keys(examples.features)
+        memory, _ = fitted.write_examples(keys, examples.labels)
+        readout = read(memory, keys)
+    expected = torch.nn.functional.one_hot(examples.labels, 2).float()
+    assert_close(readout[-1], expected[-1], atol=1e-4, rtol=0)
+    assert float((readout[:-10] - expected[:-10]).abs().max()) > 1e-2
 
 
 def test_a_batch_gives_the_fear_of_each_observation_alone(
