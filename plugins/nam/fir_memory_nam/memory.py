@@ -15,8 +15,9 @@ Class counts are taken into account when writing (``balance="resample"``, the
 default): the smaller class's examples are written again, each as often as the
 others (to within one), until both classes have as many writes as the larger one,
 all in one shuffled sequence. For the additive memory (no erase) this is the same
-as weighting each class's read-out by ``n_max / n_c``; with erase it also keeps
-the few examples of a rare class from being overwritten by the many of the other.
+as weighting each class's read-out by ``n_max / n_c`` (exactly so when ``n_c`` divides
+``n_max``); with erase it also keeps the few examples of a rare class from being
+overwritten by the many of the other.
 ``balance="weight"`` instead weights the read-out by ``mean(n) / n_c`` (``n_c`` the
 class's written mass), exact for the additive memory but an over-correction for
 the erasing one; ``"off"`` lets the counts speak. On balanced data all three agree.
