@@ -112,8 +112,20 @@ def sample_episode(
 
 
 def fear_loss(fear: Tensor, labels: Tensor) -> Tensor:
-    """Binary cross-entropy of fear probabilities against 0/1 labels."""
-    return nn.functional.binary_cross_entropy(fear.clamp(_EPS, 1 - _EPS), labels.to(fear.dtype))
+    """Class-balanced binary cross-entropy of fear probabilities against 0/1 labels.
+
+    Each class present contributes the mean loss of its members with equal weight, so
+    that when one class is rare (an episode of 2 avoid and 8 other queries) it still
+    counts for half. On balanced queries this is the plain mean.
+    """
+    losses = nn.functional.binary_cross_entropy(
+        fear.clamp(_EPS, 1 - _EPS), labels.to(fear.dtype), reduction="none"
+    )
+    avoid = labels == 1
+    counts = torch.stack([(~avoid).sum(), avoid.sum()]).to(fear.dtype)
+    present = (counts > 0).sum()
+    weights = torch.where(avoid, 1.0 / counts[1].clamp_min(1), 1.0 / counts[0].clamp_min(1)) / present
+    return (losses * weights).sum()
 
 
 def train_episodes(

@@ -28,6 +28,15 @@ def test_fear_loss_is_binary_cross_entropy():
     assert torch.isclose(fear_loss(fear, torch.tensor([1, 0])), expected)
 
 
+def test_fear_loss_gives_a_rare_class_half_the_weight():
+    fear = torch.tensor([0.9, 0.2, 0.3, 0.4, 0.1])
+    labels = torch.tensor([1, 0, 0, 0, 0])
+    avoid = -torch.log(torch.tensor(0.9))
+    other = -torch.log(1 - fear[1:]).mean()
+    assert torch.isclose(fear_loss(fear, labels), (avoid + other) / 2)
+    assert torch.isclose(fear_loss(fear[1:], labels[1:]), other)
+
+
 def make_problem(n: int, seed: int) -> Examples:
     """Label = sign of feature 0; features 1..19 are louder noise, so raw distances mislead."""
     generator = torch.Generator().manual_seed(seed)
