@@ -143,6 +143,10 @@ class FearMemory(nn.Module, ABC, Generic[ConfigT]):
             raise NotImplementedError(f"{type(self).__name__} does not implement fit_features")
         return None
 
+    def write_features(self, examples: Examples) -> None:
+        """Make ``examples`` the memory's contents, keeping whatever was learned (see :meth:`write`)."""
+        raise NotImplementedError(f"{type(self).__name__} cannot write examples without fitting")
+
     @abstractmethod
     def score(self, features: Tensor) -> Tensor:
         """Fear of each row of ``features`` (B, F): a (B,) tensor in [0, 1]."""
@@ -217,6 +221,25 @@ class FearMemory(nn.Module, ABC, Generic[ConfigT]):
             history=list(history),
             details=dict(self.fit_details),
         )
+
+    def write(self, data: PhobiaDataset) -> None:
+        """Replace the memory's contents with ``data`` without training.
+
+        Learned parameters stay as they are (as fitted, or as initialised if the memory
+        was never fitted); only what the memory stores changes. This is how a memory
+        fitted on a few examples comes to hold many more, e.g. views gathered later.
+
+        Args:
+            data: the examples to store.
+        """
+        _check_dataset(data, "data", need_both=False)
+        if self.encoder.feature_dim is None:
+            self.encoder.fit(data.obs)
+            self.build(self.encoder.feature_dim)  # type: ignore[arg-type]
+        examples = self._examples(data)
+        with torch.no_grad():
+            self.write_features(examples)
+        self.fitted = True
 
     def fear(self, obs: Any) -> np.ndarray | float:
         """Fear of observations, in [0, 1]: one batched forward pass.

@@ -51,7 +51,7 @@ def test_without_heldout_a_fifth_is_held_out(phobia_pair):
     memory = fir_memory.create("knn")
     report = memory.fit(data)
     assert report.heldout_size == 26 and report.shots == 51
-    assert len(memory.keys) == 102
+    assert len(memory.values) == 102
 
 
 def test_fit_refuses_data_without_both_classes(phobia_pair):
@@ -120,3 +120,18 @@ def test_creating_a_memory_leaves_the_global_rng_alone():
     torch.manual_seed(7)
     Learned()
     assert torch.equal(torch.rand(1), expected)
+
+
+def test_write_stores_examples_without_fitting():
+    rng = np.random.default_rng(1)
+    obs = rng.normal(size=(40, 3))
+    labels = (obs[:, 0] > 0).astype(int)
+    memory = fir_memory.create("knn", encoder="vector", k=1)
+    memory.write(PhobiaDataset(obs, labels))
+    assert memory.fitted and memory.encoder.feature_dim == 3
+    assert memory.accuracy(PhobiaDataset(obs, labels)) == 1.0
+
+
+def test_a_backend_without_write_says_so(phobia_pair):
+    with pytest.raises(NotImplementedError, match="cannot write examples"):
+        fir_memory.create("oracle").write(phobia_pair[0])

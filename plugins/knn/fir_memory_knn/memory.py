@@ -11,22 +11,28 @@ with y_i = 1 for avoid and 0 for other, and w_i the kernel of the distance d_i:
 - "uniform": w = 1, a plain majority vote;
 - "gaussian": w = exp(-d / bandwidth).
 
-Distances are squared Euclidean ("l2", which for the binary one-hot features is
-the Hamming distance) or cosine distance 1 - cos. One matrix product gives the
-distances of the whole batch to every stored example, then one top-k.
+Distances are squared Euclidean ("l2") or cosine distance 1 - cos, found by an
+exact search (:mod:`fir_memory_knn.search`). With the default binary one-hot
+MiniGrid features and "l2" the examples are stored bit-packed (1/32 of float32)
+and searched by Hamming distance, which for 0/1 vectors is the squared Euclidean
+distance; any other encoder or metric stores float32 rows. Either way a call is
+one batched product per block of stored rows and one top-k, never a loop over
+queries.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal
 
+import numpy as np
 import torch
 from torch import Tensor
 
 from fir_memory import FearMemory, MemoryConfig
 from fir_memory.config import require
 from fir_memory.memory import Examples
+from fir_memory_knn.search import BinaryIndex, DenseIndex
 
 
 @dataclass
@@ -57,35 +63,58 @@ class KNNMemory(FearMemory[KNNConfig]):
     config_class = KNNConfig
 
     def build(self, feature_dim: int) -> None:
+        # Binary storage (packed, popcounts) or float storage (keys); the other stays empty.
+        self.register_buffer("packed", torch.zeros(0, (feature_dim + 7) // 8, dtype=torch.uint8))
+        self.register_buffer("popcounts", torch.zeros(0, dtype=torch.int32))
         self.register_buffer("keys", torch.zeros(0, feature_dim))
-        self.register_buffer("key_norms", torch.zeros(0))
         self.register_buffer("values", torch.zeros(0))
+        self._index: tuple[tuple[int, int, int], BinaryIndex | DenseIndex] | None = None
+
+    @property
+    def binary(self) -> bool:
+        """Whether examples are stored bit-packed and searched by Hamming distance."""
+        return self.encoder.binary and self.config.metric == "l2"
+
+    def write_features(self, examples: Examples) -> None:
+        if self.binary:
+            index = BinaryIndex.from_features(examples.features)
+            self.packed, self.popcounts = index.packed, index.popcounts
+        else:
+            self.keys = examples.features.clone()
+        self.values = examples.labels.to(torch.float32)
 
     def fit_features(self, train: Examples, heldout: Examples) -> None:
-        keys = train.features
-        if self.config.metric == "cosine":
-            keys = torch.nn.functional.normalize(keys, dim=1)
-        self.keys = keys.clone()
-        self.key_norms = (keys * keys).sum(dim=1)
-        self.values = train.labels.to(keys.dtype)
-        return None
+        self.write_features(train)
+        self.fit_details["stored"] = len(train)
+        self.fit_details["storage"] = "bit-packed" if self.binary else "float32"
 
-    def distances(self, features: Tensor) -> Tensor:
-        """Distance of every query (B, F) to every stored key: (B, N)."""
-        if self.config.metric == "cosine":
-            queries = torch.nn.functional.normalize(features, dim=1)
-            return 1.0 - queries @ self.keys.T
-        query_norms = (features * features).sum(dim=1, keepdim=True)
-        squared = query_norms - 2.0 * (features @ self.keys.T) + self.key_norms
-        return squared.clamp_min_(0.0)
+    def index(self) -> BinaryIndex | DenseIndex:
+        """The search structure over the stored examples (rebuilt when they change)."""
+        stamp = (self.packed.data_ptr(), self.keys.data_ptr(), len(self.values))
+        if self._index is None or self._index[0] != stamp:
+            if self.binary:
+                self._index = (stamp, BinaryIndex(self.packed, self.popcounts))
+            else:
+                self._index = (stamp, DenseIndex(self.keys, self.config.metric))
+        return self._index[1]
+
+    def neighbours(self, features: Tensor, k: int | None = None) -> tuple[Tensor, Tensor]:
+        """Distances and indices (B, k) of the k nearest stored examples of encoded features (B, F)."""
+        return self.index().search(features, self.config.k if k is None else k)
+
+    def kneighbors(self, obs: Any, k: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Distances and indices of the k nearest stored examples of observations, nearest first."""
+        batch, _ = self.encoder.batch(obs)
+        with torch.inference_mode():
+            distance, index = self.neighbours(self.encoder.encode(batch).to(self.device), k)
+        return distance.cpu().numpy(), index.cpu().numpy()
 
     def score(self, features: Tensor) -> Tensor:
-        k = min(self.config.k, len(self.values))
-        nearest, index = torch.topk(self.distances(features), k, dim=1, largest=False)
+        distance, index = self.neighbours(features)
         if self.config.kernel == "inverse":
-            weights = 1.0 / (nearest + self.config.delta)
+            weights = 1.0 / (distance + self.config.delta)
         elif self.config.kernel == "gaussian":
-            weights = torch.exp(-nearest / self.config.bandwidth)
+            weights = torch.exp(-distance / self.config.bandwidth)
         else:
-            weights = torch.ones_like(nearest)
+            weights = torch.ones_like(distance)
         return (weights * self.values[index]).sum(dim=1) / weights.sum(dim=1).clamp_min(1e-12)

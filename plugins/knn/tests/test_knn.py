@@ -64,13 +64,19 @@ def test_a_batch_is_scored_like_its_rows(phobia_pair):
     np.testing.assert_allclose(batch, rows, rtol=1e-6)
 
 
-def test_squared_l2_on_one_hot_features_is_the_hamming_distance(phobia_pair):
-    data, _ = phobia_pair
-    memory = fir_memory.create("knn")
-    memory.fit(data, heldout=data)
-    features = memory.encoder.encode(memory.encoder.batch(data.obs[:8])[0])
-    hamming = (features[:, None, :] != memory.keys[None, :, :]).sum(-1).float()
-    assert torch.equal(memory.distances(features), hamming)
+def test_one_hot_views_are_stored_bit_packed_and_searched_exactly(phobia_pair):
+    data, heldout = phobia_pair
+    packed, dense = fir_memory.create("knn", k=7), fir_memory.create("knn", k=7, channels="all")
+    packed.fit(data, heldout=heldout)
+    assert packed.binary and packed.packed.shape == (len(packed.values), 68) and len(packed.keys) == 0
+    stored = packed.encoder.encode(packed.encoder.batch(data.obs)[0])
+    queries = packed.encoder.encode(packed.encoder.batch(heldout.obs[:16])[0])
+    distance, index = packed.neighbours(queries)
+    brute = torch.cdist(queries, stored) ** 2
+    assert torch.equal(distance, torch.sort(brute, dim=1).values[:, :7].round())
+    assert torch.equal(brute.gather(1, index).round(), distance)
+    assert dense.binary  # all three channels are one-hot too
+    assert fir_memory.create("knn", metric="cosine").binary is False
 
 
 def test_focus_lifts_heldout_accuracy_to_at_least_095(phobia_pair):
@@ -118,3 +124,57 @@ def test_the_entry_point_is_installed():
     record = next(info for info in fir_memory.list_backends() if info.name == "knn")
     assert record.distribution == "fir-memory-knn"
     assert record.value == "fir_memory_knn.memory:KNNMemory"
+
+
+def test_pack_and_unpack_round_trip():
+    from fir_memory_knn.search import pack_bits, unpack_bits
+
+    bits = torch.randint(0, 2, (5, 21)).float()
+    packed = pack_bits(bits)
+    assert packed.dtype == torch.uint8 and packed.shape == (5, 3)
+    assert torch.equal(unpack_bits(packed)[:, :21].float(), bits)
+    assert unpack_bits(packed)[:, 21:].sum() == 0
+
+
+@pytest.mark.parametrize("rows", [100, 4096 * 2 + 37])
+def test_binary_search_equals_brute_force_also_across_chunks_and_uneven_rows(rows):
+    from fir_memory_knn.search import BinaryIndex, DenseIndex
+
+    generator = torch.Generator().manual_seed(rows)
+    stored = (torch.rand(rows, 70, generator=generator) < 0.3).float()  # uneven numbers of ones
+    queries = (torch.rand(9, 70, generator=generator) < 0.3).float()
+    distance, index = BinaryIndex.from_features(stored).search(queries, 6)
+    dense_distance, _ = DenseIndex(stored).search(queries, 6)
+    brute = ((queries[:, None, :] - stored[None, :, :]) ** 2).sum(-1)
+    assert torch.equal(distance, torch.sort(brute, dim=1).values[:, :6])
+    assert torch.equal(dense_distance.round(), distance)
+    assert torch.equal(brute.gather(1, index), distance)
+
+
+def test_binary_index_refuses_what_it_cannot_hold_exactly():
+    from fir_memory_knn.search import BinaryIndex
+
+    with pytest.raises(ValueError, match="0/1"):
+        BinaryIndex.from_features(torch.tensor([[0.5, 1.0]]))
+    with pytest.raises(ValueError, match="256"):
+        BinaryIndex.from_features(torch.ones(1, 300))
+
+
+def test_kneighbors_reports_exact_matches_first(phobia_pair):
+    data, _ = phobia_pair
+    memory = fir_memory.create("knn")
+    memory.fit(data, heldout=data)
+    distance, index = memory.kneighbors(data.obs[:4], k=3)
+    assert distance.shape == (4, 3) and (distance[:, 0] == 0).all()
+    assert (np.diff(distance, axis=1) >= 0).all()
+    assert (memory.values[index[:, 0]].numpy() == data.labels[:4]).all()
+
+
+def test_write_replaces_the_stored_examples(phobia_pair):
+    data, heldout = phobia_pair
+    memory = fir_memory.create("knn", focus_sigma=1.0)
+    memory.fit(data.subset(np.arange(10)), heldout=heldout)
+    small = memory.accuracy(heldout)
+    memory.write(data)
+    assert len(memory.values) == len(data)
+    assert memory.accuracy(heldout) >= small and memory.accuracy(heldout) >= 0.95

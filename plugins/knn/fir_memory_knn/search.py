@@ -1,0 +1,145 @@
+"""Exact k-nearest-neighbour search over stored feature rows, chunked and batched.
+
+Two indexes, both exact:
+
+- :class:`DenseIndex` keeps float32 rows and ranks them by squared Euclidean or
+  cosine distance: one matrix product and one top-k per chunk of rows.
+- :class:`BinaryIndex` keeps 0/1 rows bit-packed (one bit per feature: 1/32 of
+  float32) and ranks them by Hamming distance, which for 0/1 vectors equals the
+  squared Euclidean distance. Each chunk of rows is unpacked through a 256-entry
+  lookup table into bfloat16 and multiplied with the queries; bfloat16 holds every
+  integer up to 256 exactly and the product accumulates in float32, so the dot
+  products, and hence the distances, are exact while the product runs on the
+  CPU's bfloat16 units (several times the float32 rate where AMX or AVX512-BF16
+  exist). Rows with more than 256 ones would not be exact in bfloat16 and are
+  refused; MiniGrid's one-hot views have 49 (147 with all channels).
+
+Chunks of 4096 rows keep the unpacked block in cache. Ties at the k-th distance
+are broken in a deterministic but unspecified order (torch.topk's within a chunk,
+chunk order across chunks).
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import Tensor
+
+CHUNK = 4096
+"""Stored rows per block of the search."""
+
+_BF16_EXACT = 256
+_LUT = torch.tensor(
+    [[(byte >> (7 - bit)) & 1 for bit in range(8)] for byte in range(256)], dtype=torch.bfloat16
+)
+
+
+def pack_bits(features: Tensor) -> Tensor:
+    """Pack 0/1 rows (N, F) into bytes (N, ceil(F / 8)), most significant bit first."""
+    rows, width = features.shape
+    padded = torch.nn.functional.pad(features.to(torch.uint8), (0, (-width) % 8))
+    weights = torch.tensor([128, 64, 32, 16, 8, 4, 2, 1], dtype=torch.uint8)
+    return (padded.view(rows, -1, 8) * weights).sum(dim=2, dtype=torch.uint8)
+
+
+def unpack_bits(packed: Tensor) -> Tensor:
+    """Bytes (N, W) back to 0/1 rows (N, 8 W) in bfloat16."""
+    return _LUT.index_select(0, packed.reshape(-1).to(torch.int32)).view(packed.shape[0], -1)
+
+
+def _merge(best: list[tuple[Tensor, Tensor]], k: int, largest: bool) -> tuple[Tensor, Tensor]:
+    if len(best) == 1:
+        return best[0]
+    values = torch.cat([v for v, _ in best], dim=1)
+    index = torch.cat([i for _, i in best], dim=1)
+    values, order = torch.topk(values, k, dim=1, largest=largest)
+    return values, torch.gather(index, 1, order)
+
+
+class DenseIndex:
+    """Float rows ranked by squared Euclidean ("l2") or cosine ("cosine") distance.
+
+    Args:
+        keys: stored rows (N, F), float32.
+        metric: "l2" or "cosine".
+    """
+
+    def __init__(self, keys: Tensor, metric: str = "l2") -> None:
+        self.metric = metric
+        self.keys = torch.nn.functional.normalize(keys, dim=1) if metric == "cosine" else keys
+        self.norms = (self.keys * self.keys).sum(dim=1)
+
+    def __len__(self) -> int:
+        return len(self.keys)
+
+    def search(self, queries: Tensor, k: int) -> tuple[Tensor, Tensor]:
+        """Distances and indices (B, k) of the k nearest stored rows of each query (B, F), nearest first."""
+        k = min(k, len(self.keys))
+        if self.metric == "cosine":
+            queries = torch.nn.functional.normalize(queries, dim=1)
+        query_norms = (queries * queries).sum(dim=1, keepdim=True)
+        best = []
+        for start in range(0, len(self.keys), CHUNK):
+            keys = self.keys[start : start + CHUNK]
+            if self.metric == "cosine":
+                distance = 1.0 - queries @ keys.T
+            else:
+                distance = torch.addmm(self.norms[start : start + CHUNK], queries, keys.T, alpha=-2.0)
+                distance.add_(query_norms).clamp_min_(0.0)
+            values, index = torch.topk(distance, min(k, len(keys)), dim=1, largest=False)
+            best.append((values, index + start))
+        return _merge(best, k, largest=False)
+
+
+class BinaryIndex:
+    """Bit-packed 0/1 rows ranked by Hamming distance (the squared Euclidean distance of 0/1 vectors).
+
+    Args:
+        features: stored 0/1 rows (N, F).
+    """
+
+    def __init__(self, packed: Tensor, popcounts: Tensor) -> None:
+        self.packed = packed
+        self.popcounts = popcounts
+        self.uniform = bool(len(popcounts) == 0 or (popcounts == popcounts[0]).all())
+
+    @classmethod
+    def from_features(cls, features: Tensor) -> BinaryIndex:
+        """Pack 0/1 feature rows; refuses rows that are not 0/1 or have more than 256 ones."""
+        if features.numel() and not bool(((features == 0) | (features == 1)).all()):
+            raise ValueError("a BinaryIndex stores 0/1 features only")
+        popcounts = features.sum(dim=1).to(torch.int32)
+        if len(popcounts) and int(popcounts.max()) > _BF16_EXACT:
+            raise ValueError(f"rows with more than {_BF16_EXACT} ones are not exact in bfloat16")
+        return cls(pack_bits(features), popcounts)
+
+    def __len__(self) -> int:
+        return len(self.packed)
+
+    @property
+    def width(self) -> int:
+        """Feature width, padded to a whole byte."""
+        return self.packed.shape[1] * 8
+
+    def search(self, queries: Tensor, k: int) -> tuple[Tensor, Tensor]:
+        """Hamming distances and indices (B, k) of the k nearest rows of each 0/1 query, nearest first."""
+        k = min(k, len(self.packed))
+        query_bits = torch.nn.functional.pad(queries, (0, self.width - queries.shape[1]))
+        query_ones = query_bits.sum(dim=1, keepdim=True)
+        query_bits = query_bits.to(torch.bfloat16)
+        best = []
+        for start in range(0, len(self.packed), CHUNK):
+            block = unpack_bits(self.packed[start : start + CHUNK])
+            dots = query_bits @ block.T
+            if self.uniform:  # equal popcounts: the largest dot product is the nearest
+                values, index = torch.topk(dots, min(k, len(block)), dim=1)
+                values = values.float()
+            else:  # rank by popcount - 2 dot, the Hamming distance less the query's own ones
+                score = self.popcounts[start : start + CHUNK].float() - 2.0 * dots.float()
+                values, index = torch.topk(score, min(k, len(block)), dim=1, largest=False)
+            best.append((values, index + start))
+        values, index = _merge(best, k, largest=self.uniform)
+        if self.uniform:
+            distance = query_ones + self.popcounts[index].float() - 2.0 * values
+        else:
+            distance = query_ones + values
+        return distance, index
