@@ -222,7 +222,7 @@ class FearMemory(nn.Module, ABC, Generic[ConfigT]):
             details=dict(self.fit_details),
         )
 
-    def write(self, data: PhobiaDataset) -> None:
+    def write(self, data: PhobiaDataset, *, seed: int = 0) -> None:
         """Replace the memory's contents with ``data`` without training.
 
         Learned parameters stay as they are (as fitted, or as initialised if the memory
@@ -231,14 +231,17 @@ class FearMemory(nn.Module, ABC, Generic[ConfigT]):
 
         Args:
             data: the examples to store.
+            seed: seeds whatever the write draws at random (e.g. an order of writes).
         """
         _check_dataset(data, "data", need_both=False)
-        if self.encoder.feature_dim is None:
-            self.encoder.fit(data.obs)
-            self.build(self.encoder.feature_dim)  # type: ignore[arg-type]
-        examples = self._examples(data)
-        with torch.no_grad():
-            self.write_features(examples)
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(seed)
+            if self.encoder.feature_dim is None:
+                self.encoder.fit(data.obs)
+                self.build(self.encoder.feature_dim)  # type: ignore[arg-type]
+            examples = self._examples(data)
+            with torch.no_grad():
+                self.write_features(examples)
         self.fitted = True
 
     def fear(self, obs: Any) -> np.ndarray | float:

@@ -209,15 +209,18 @@ class HopfieldMemory(FearMemory[HopfieldConfig]):
             history = result.history
             self.fit_details.update(result.details())
         with torch.no_grad():
-            beta = self._beta()
-            self.keys_t = (beta * self.keys(train.features)).T.contiguous()
-            self.avoid = (train.labels == 1).to(self.keys_t.dtype)
-            term = self.class_term(train.labels)
-            self.bias = torch.zeros_like(self.avoid) if term is None else term.to(self.keys_t.dtype)
+            self.write_features(train)
         self.fit_details["mode"] = self.config.mode
         self.fit_details["beta"] = round(self.beta, 4)
         self.fit_details["stored_patterns"] = len(train)
         return history
+
+    def write_features(self, examples: Examples) -> None:
+        beta = self._beta()
+        self.keys_t = (beta * self.keys(examples.features)).T.contiguous()
+        self.avoid = (examples.labels == 1).to(self.keys_t.dtype)
+        term = self.class_term(examples.labels)
+        self.bias = torch.zeros_like(self.avoid) if term is None else term.to(self.keys_t.dtype)
 
     def score(self, features: Tensor) -> Tensor:
         # retrieve() with beta folded into the stored keys (keys_t = beta K^T), in as few

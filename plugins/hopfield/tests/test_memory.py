@@ -312,3 +312,16 @@ def test_entry_point_is_discovered():
     assert records["hopfield"].value == "fir_memory_hopfield.memory:HopfieldMemory"
     memory = create("hopfield")
     assert type(memory) is HopfieldMemory and memory.name == "hopfield"
+
+
+def test_write_stores_more_patterns_with_the_learned_projection(phobia):
+    train, heldout = phobia
+    memory = fir_memory.create("hopfield")
+    memory.fit(train, seed=0, heldout=heldout)
+    projection = memory.query_projection.weight.detach().clone()
+    before = memory.fear(heldout.obs)
+    memory.write(heldout)
+    assert memory.keys_t.shape[1] == len(heldout)
+    assert torch.equal(memory.query_projection.weight, projection)
+    memory.write(train)
+    assert np.array_equal(memory.fear(heldout.obs), before)  # writing the same examples again

@@ -230,10 +230,8 @@ class NAMMemory(FearMemory[NAMConfig]):
                     parameter.requires_grad_(True)
             calibrated = run.episodes_run
         with torch.no_grad():
-            memory, mass = self.memorise(self.keys(train.features), train.labels)
-            self.memory.copy_(memory)
-            self.class_mass.copy_(mass)
-            self._fold_readout()
+            self.write_features(train)
+        mass = self.class_mass
         counts = torch.bincount(train.labels, minlength=CLASSES)
         self.fit_details = {
             **result.details(),
@@ -245,6 +243,12 @@ class NAMMemory(FearMemory[NAMConfig]):
             "writes_other": round(float(mass[OTHER]) / config.write_probability),
         }
         return result.history
+
+    def write_features(self, examples: Examples) -> None:
+        memory, mass = self.memorise(self.keys(examples.features), examples.labels)
+        self.memory.copy_(memory)
+        self.class_mass.copy_(mass)
+        self._fold_readout()
 
     @torch.no_grad()
     def _fold_readout(self) -> None:

@@ -196,3 +196,15 @@ def test_vector_observations_work_too() -> None:
     report = memory.fit(data, seed=0)
     assert report.heldout_accuracy >= 0.9
     assert memory.fear(obs[0].numpy()) == pytest.approx(float(memory.fear(obs[:1].numpy())[0]))
+
+
+def test_write_rewrites_the_memory_with_the_learned_keys(phobia):
+    train, heldout = phobia
+    memory = fir_memory.create("nam")
+    memory.fit(train, seed=0, heldout=heldout)
+    key = memory.key.weight.detach().clone()
+    before = memory.fear(heldout.obs)
+    memory.write(heldout, seed=1)
+    assert torch.equal(memory.key.weight, key)
+    assert not np.array_equal(memory.fear(heldout.obs), before)
+    assert memory.accuracy(heldout) >= 0.95  # its own examples, read back
