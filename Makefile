@@ -33,8 +33,11 @@ test: install
 demo: install
 	$(BIN)/fir-eval run --preset quick --store results/demo.sqlite
 
+# The benchmark suite: figures are ratios against their targets, printed at the end; faiss is
+# installed here only, for the kNN-at-scale comparison.
 bench: install
-	$(BIN)/python -m pytest -q benchmarks -p no:randomly --benchmark-only -m "slow or not slow"
+	$(BIN)/python -m pip install --quiet "faiss-cpu>=1.7"
+	$(BIN)/python -m pytest benchmarks -m "slow or not slow" --benchmark-only --benchmark-columns=median,iqr,rounds
 
 lint: install
 	$(BIN)/ruff check .

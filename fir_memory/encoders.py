@@ -94,7 +94,15 @@ class MiniGridEncoder(Encoder):
         cells = codes.VIEW_SIZE * codes.VIEW_SIZE
         self.feature_dim = cells * self.block
         self.binary = focus_sigma is None
-        self._cell_weights = self._focus_weights(focus_sigma).reshape(cells)
+        per_cell = 3 if channels == "all" else 1
+        starts = torch.arange(cells) * self.block
+        if channels == "all":
+            starts = starts.view(cells, 1) + torch.tensor(
+                [0, codes.NUM_OBJECTS, codes.NUM_OBJECTS + codes.NUM_COLORS]
+            )
+        self._offsets = starts.reshape(1, cells * per_cell)
+        weights = self._focus_weights(focus_sigma).reshape(cells, 1).expand(cells, per_cell)
+        self._slot_weights = weights.reshape(1, cells * per_cell).contiguous()
 
     @staticmethod
     def _focus_weights(focus_sigma: float | None) -> Tensor:
@@ -140,7 +148,10 @@ class MiniGridEncoder(Encoder):
         checked = 1 if self.channels == "object" else 3
         for channel in range(checked):
             values = tensor[..., channel]
-            low, high = int(values.min()), int(values.max())
+            if tensor.dtype == torch.uint8:  # the usual case: one reduction, no sign to check
+                low, high = 0, int(values.max())
+            else:
+                low, high = (int(v) for v in torch.aminmax(values))
             if low < 0 or high >= limits[channel]:
                 name = ("object", "colour", "state")[channel]
                 raise ObservationError(
@@ -148,22 +159,18 @@ class MiniGridEncoder(Encoder):
                 )
 
     def encode(self, batch: Tensor) -> Tensor:
+        # One scatter into zeros at index cell * block + code (+ the colour and state
+        # offsets with channels="all"); this runs on every environment step.
         size = batch.shape[0]
         cells = codes.VIEW_SIZE * codes.VIEW_SIZE
-        flat = batch.reshape(size, cells, codes.CHANNELS).long()
-        index = flat[:, :, 0]
         if self.channels == "all":
-            colour = flat[:, :, 1] + codes.NUM_OBJECTS
-            state = flat[:, :, 2] + codes.NUM_OBJECTS + codes.NUM_COLORS
-            index = torch.stack([index, colour, state], dim=2)
+            index = batch.reshape(size, cells * codes.CHANNELS).long().add_(self._offsets)
         else:
-            index = index.unsqueeze(2)
-        offsets = (torch.arange(cells) * self.block).view(1, cells, 1)
-        index = (index + offsets).reshape(size, -1)
-        weights = self._cell_weights.view(1, cells, 1).expand(size, cells, index.shape[1] // cells)
+            index = batch.reshape(size, cells, codes.CHANNELS)[:, :, 0].long().add_(self._offsets)
         features = torch.zeros(size, self.feature_dim)
-        features.scatter_(1, index, weights.reshape(size, -1))
-        return features
+        if self.binary:
+            return features.scatter_(1, index, 1.0)
+        return features.scatter_(1, index, self._slot_weights.expand(size, -1))
 
     def cell_view(self, features: Tensor) -> Tensor:
         """Features reshaped to (B, 7, 7, block), indexed [x, y] like the image."""

@@ -307,16 +307,20 @@ class FearMemory(nn.Module, ABC, Generic[ConfigT]):
                 f"this {self.name} memory has not been fitted: call fit() or fir_memory.load()"
             )
         with torch.inference_mode():
-            features = self.encoder.encode(batch).to(self.device)
+            features = self.encoder.encode(batch)
+            device = self.device
+            if device.type != "cpu":
+                features = features.to(device)
             values = self.score(features)
         if values.shape != (len(batch),):
             raise RuntimeError(
                 f"{type(self).__name__}.score returned shape {tuple(values.shape)} "
                 f"for a batch of {len(batch)}"
             )
-        if bool(torch.isnan(values).any()):
+        fear = values.to(dtype=torch.float32, device="cpu").numpy()
+        if np.isnan(fear).any():
             raise RuntimeError(f"{type(self).__name__}.score returned NaN fear")
-        return values.clamp(0.0, 1.0).to(torch.float32).cpu().numpy()
+        return np.clip(fear, 0.0, 1.0)
 
 
 def _check_dataset(data: Any, what: str, *, need_both: bool = True) -> None:

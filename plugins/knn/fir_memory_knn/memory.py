@@ -32,7 +32,10 @@ from torch import Tensor
 from fir_memory import FearMemory, MemoryConfig
 from fir_memory.config import require
 from fir_memory.memory import Examples
-from fir_memory_knn.search import BinaryIndex, DenseIndex
+from fir_memory_knn.search import BinaryIndex, DenseIndex, unpack_bits
+
+SMALL = 2048
+"""Up to this many bit-packed examples are searched through a float copy: fewer operations per call."""
 
 
 @dataclass
@@ -89,13 +92,22 @@ class KNNMemory(FearMemory[KNNConfig]):
         self.fit_details["storage"] = "bit-packed" if self.binary else "float32"
 
     def index(self) -> BinaryIndex | DenseIndex:
-        """The search structure over the stored examples (rebuilt when they change)."""
+        """The search structure over the stored examples (rebuilt when they change).
+
+        A small bit-packed memory is searched through a float copy of its rows (at most
+        SMALL x F floats, not saved): the same exact distances in fewer operations,
+        which is what counts on every environment step.
+        """
         stamp = (self.packed.data_ptr(), self.keys.data_ptr(), len(self.values))
         if self._index is None or self._index[0] != stamp:
-            if self.binary:
-                self._index = (stamp, BinaryIndex(self.packed, self.popcounts))
+            if not self.binary:
+                index: BinaryIndex | DenseIndex = DenseIndex(self.keys, self.config.metric)
+            elif len(self.packed) <= SMALL:
+                width = self.encoder.feature_dim
+                index = DenseIndex(unpack_bits(self.packed)[:, :width].float())
             else:
-                self._index = (stamp, DenseIndex(self.keys, self.config.metric))
+                index = BinaryIndex(self.packed, self.popcounts)
+            self._index = (stamp, index)
         return self._index[1]
 
     def neighbours(self, features: Tensor, k: int | None = None) -> tuple[Tensor, Tensor]:

@@ -1,0 +1,97 @@
+"""Shared machinery of the benchmark suite (``make bench``).
+
+Every figure is a ratio of two timings taken side by side: the two calls
+alternate, round after round, and each side's median is taken, so that a noisy
+machine slows both alike instead of deciding the answer. Each benchmark records
+its ratio with :func:`record`; the terminal summary prints them all against
+their targets. Targets are goals, reported, never asserted.
+"""
+
+from __future__ import annotations
+
+import os
+import statistics
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+import pytest
+import torch
+
+from fir_memory import minigrid_codes as codes
+from fir_memory.phobia import PhobiaDataset, collect_with_heldout
+
+torch.set_num_threads(int(os.environ.get("FIR_BENCH_THREADS", "2")))
+
+
+@dataclass
+class Figure:
+    section: str
+    name: str
+    value: float
+    target: str
+    met: bool | None
+    note: str = ""
+
+
+FIGURES: list[Figure] = []
+
+
+def record(
+    section: str, name: str, value: float, target: str = "", met: bool | None = None, note: str = ""
+) -> None:
+    """Keep a figure for the summary table."""
+    FIGURES.append(Figure(section, name, value, target, met, note))
+
+
+def paired_seconds(
+    first: Callable[[], object], second: Callable[[], object], *, budget: float = 1.0, min_rounds: int = 5
+) -> tuple[float, float]:
+    """Median seconds of ``first`` and of ``second``, called alternately for about ``budget`` seconds."""
+    first(), second()  # warm-up: caches, lazy initialisation, thread pools
+    times: tuple[list[float], list[float]] = ([], [])
+    deadline = time.perf_counter() + budget
+    while len(times[0]) < min_rounds or time.perf_counter() < deadline:
+        for fn, bucket in ((first, times[0]), (second, times[1])):
+            start = time.perf_counter()
+            fn()
+            bucket.append(time.perf_counter() - start)
+    return statistics.median(times[0]), statistics.median(times[1])
+
+
+def synthetic_views(n: int, seed: int = 0) -> PhobiaDataset:
+    """``n`` MiniGrid-like views, fast: phobia views with a few cells redrawn, labelled by the oracle."""
+    base, _ = collect_with_heldout(64, heldout_per_class=1, seed=seed)
+    rng = np.random.default_rng(seed)
+    views = base.obs[rng.integers(0, len(base), n)].copy()
+    cells = rng.integers(0, codes.VIEW_SIZE, size=(n, 6, 2))
+    objects = rng.choice([1, 2, codes.BALL, 8, codes.LAVA], size=(n, 6))
+    rows = np.repeat(np.arange(n), 6)
+    views[rows, cells[..., 0].ravel(), cells[..., 1].ravel(), 0] = objects.ravel()
+    return PhobiaDataset(views, codes.oracle_labels(views), {"source": "synthetic", "seed": seed})
+
+
+@pytest.fixture(scope="session")
+def phobia_pair():
+    return collect_with_heldout(64, seed=0)
+
+
+def pytest_terminal_summary(terminalreporter, exitstatus, config):
+    if not FIGURES:
+        return
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    write = terminalreporter.write_line
+    write("")
+    write(
+        f"fir-memory benchmark ratios ({cores} cores, torch {torch.__version__}, {torch.get_num_threads()} threads)"
+    )
+    section = None
+    for figure in FIGURES:
+        if figure.section != section:
+            section = figure.section
+            write("")
+            write(f"== {section}")
+        verdict = {True: "met", False: "MISSED", None: ""}[figure.met]
+        line = f"  {figure.name:<46} {figure.value:>9.3f}  {figure.target:<10} {verdict:<6} {figure.note}"
+        write(line.rstrip())
