@@ -37,7 +37,7 @@ demo: install
 # installed here only, for the kNN-at-scale comparison.
 bench: install
 	$(BIN)/python -m pip install --quiet "faiss-cpu>=1.7"
-	$(BIN)/python -m pytest benchmarks -m "slow or not slow" --benchmark-only --benchmark-columns=median,iqr,rounds
+	$(BIN)/python -m pytest benchmarks -m "slow or not slow" --benchmark-columns=median,iqr,rounds
 
 lint: install
 	$(BIN)/ruff check .

@@ -83,9 +83,8 @@ def pytest_terminal_summary(terminalreporter, exitstatus, config):
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
     write = terminalreporter.write_line
     write("")
-    write(
-        f"fir-memory benchmark ratios ({cores} cores, torch {torch.__version__}, {torch.get_num_threads()} threads)"
-    )
+    threads = torch.get_num_threads()
+    write(f"fir-memory benchmark ratios ({cores} cores, torch {torch.__version__}, {threads} threads)")
     section = None
     for figure in FIGURES:
         if figure.section != section:

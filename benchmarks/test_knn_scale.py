@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from functools import partial
+
 import numpy as np
 import pytest
 import torch
@@ -10,13 +12,12 @@ import fir_memory
 
 from .conftest import paired_seconds, record, synthetic_views
 
-faiss = pytest.importorskip(
-    "faiss", reason="the kNN-at-scale benchmark compares with faiss-cpu (pip install faiss-cpu)"
-)
+faiss = pytest.importorskip("faiss", reason="the kNN-at-scale benchmark compares with faiss-cpu")
 
 N = 1_000_000
 QUERIES = 256
 K = 5
+SECTION = "kNN at 1,000,000 stored examples"
 
 
 @pytest.fixture(scope="module")
@@ -34,47 +35,42 @@ def rss_bytes() -> int:
 def test_knn_at_scale(data, focus, benchmark):
     stored, queries = data
     faiss.omp_set_num_threads(torch.get_num_threads())
+    label = "one-hot, bit-packed" if focus is None else "focus_sigma=1.0, float32"
     memory = fir_memory.create("knn", k=K, focus_sigma=focus)
     before = rss_bytes()
     memory.write(stored)
     grown = rss_bytes() - before
-    encode = memory.encoder.encode
-    features = encode(torch.from_numpy(stored.obs)).numpy()
-    query_features = encode(torch.from_numpy(queries.obs))
-    raw = features.nbytes
-    index = faiss.IndexFlatL2(features.shape[1])
-    index.add(features)
-    del features
-
-    ours, flat = paired_seconds(
-        lambda: memory.neighbours(query_features, K),
-        lambda: index.search(query_features.numpy(), K),
-        budget=8,
-    )
-    distance, found = memory.neighbours(query_features, K)
-    flat_distance, flat_found = index.search(query_features.numpy(), K)
-    same_distances = bool(np.array_equal(distance.numpy(), flat_distance))
-    same_sets = float(np.mean([set(a) == set(b) for a, b in zip(found.numpy(), flat_found, strict=True)]))
-    label = "one-hot (bit-packed)" if focus is None else "focus_sigma=1.0 (float32)"
-    target = 0.6 if focus is None else 1.5
-    record("kNN at 1,000,000: search time / faiss IndexFlatL2", label, ours / flat, f"<= {target:g}x",
-           ours / flat <= target, f"{ours:.2f} s vs {flat:.2f} s for {QUERIES} queries; same distances: {same_distances}, "
-           f"same index sets: {same_sets:.0%} (the rest differ only among ties)")  # fmt: skip
     stored_bytes = sum(t.numel() * t.element_size() for t in memory.state_dict().values())
-    memory_target = 1 / 8 if focus is None else None
-    record("kNN at 1,000,000: stored bytes / raw float32 features", label, stored_bytes / raw,
-           "<= 0.125" if memory_target else "", (stored_bytes / raw <= memory_target) if memory_target else None,
-           f"{stored_bytes / 2**20:.0f} MiB vs {raw / 2**20:.0f} MiB; process grew {grown / 2**20:.0f} MiB")  # fmt: skip
-    assert same_distances
 
+    features = memory.encoder.encode(torch.from_numpy(stored.obs)).numpy()
+    query_features = memory.encoder.encode(torch.from_numpy(queries.obs))
+    raw = features.nbytes
+    flat = faiss.IndexFlatL2(features.shape[1])
+    flat.add(features)
+    ours_search = partial(memory.neighbours, query_features, K)
+    ours, theirs = paired_seconds(ours_search, partial(flat.search, query_features.numpy(), K), budget=10)
+    distance, found = ours_search()
+    flat_distance, flat_found = flat.search(query_features.numpy(), K)
+    same = bool(np.array_equal(distance.numpy(), flat_distance))
+    sets = np.mean([set(a) == set(b) for a, b in zip(found.numpy(), flat_found, strict=True)])
+    target = 0.6 if focus is None else 1.5
+    note = (
+        f"{ours:.2f} s vs {theirs:.2f} s, {QUERIES} queries; same distances {same}, same indices {sets:.0%}"
+    )
+    record(f"{SECTION}: search time / faiss IndexFlatL2", label, ours / theirs, f"<= {target:g}x",
+           ours / theirs <= target, note)  # fmt: skip
     if focus is None:
-        bits = np.packbits(encode(torch.from_numpy(stored.obs)).numpy().astype(np.uint8), axis=1)
+        mib = 2**20
+        note = f"{stored_bytes / mib:.0f} MiB vs {raw / mib:.0f} MiB; the process grew {grown / mib:.0f} MiB"
+        record(f"{SECTION}: stored bytes / raw float32", label, stored_bytes / raw, "<= 0.125",
+               stored_bytes / raw <= 1 / 8, note)  # fmt: skip
+        bits = np.packbits(features.astype(np.uint8), axis=1)
+        del features, flat
         binary = faiss.IndexBinaryFlat(bits.shape[1] * 8)
         binary.add(bits)
         query_bits = np.packbits(query_features.numpy().astype(np.uint8), axis=1)
-        ours, packed = paired_seconds(
-            lambda: memory.neighbours(query_features, K), lambda: binary.search(query_bits, K), budget=8
-        )
-        record("kNN at 1,000,000: search time / faiss IndexBinaryFlat", label, ours / packed, "", None,
-               f"{ours:.2f} s vs {packed:.2f} s")  # fmt: skip
-    benchmark.pedantic(memory.neighbours, args=(query_features, K), rounds=1)
+        ours, theirs = paired_seconds(ours_search, partial(binary.search, query_bits, K), budget=10)
+        record(f"{SECTION}: search time / faiss IndexBinaryFlat", label, ours / theirs, "", None,
+               f"{ours:.2f} s vs {theirs:.2f} s")  # fmt: skip
+    benchmark.pedantic(ours_search, rounds=1)
+    assert same, "the search must be exact"

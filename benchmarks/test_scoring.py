@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from functools import partial
+
 import numpy as np
 import pytest
 import torch
@@ -65,7 +67,7 @@ def test_scoring_ratio(name, size, stored, queries, phobia_pair, benchmark):
         if size == 1_000_000 and batch == 4096:
             continue  # a (4096, 1,000,000) float matrix of the bare work alone is 16 GB
         obs = queries[batch]
-        ours, baseline = paired_seconds(lambda: memory.fear(obs), lambda: bare(obs), budget=1.5)
+        ours, baseline = paired_seconds(partial(memory.fear, obs), partial(bare, obs), budget=1.5)
         ratio = ours / baseline
         record(
             "scoring: fear / (encode + matmul + softmax)",

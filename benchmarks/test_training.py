@@ -45,7 +45,7 @@ def steps_per_second(memory) -> float:
 
 
 @pytest.mark.parametrize("name", backend_names())
-def test_training_overhead(name, phobia_pair, benchmark):
+def test_training_overhead(name, phobia_pair):
     threads = torch.get_num_threads()
     torch.set_num_threads(1)  # as the harness runs each cell
     try:
@@ -68,5 +68,3 @@ def test_training_overhead(name, phobia_pair, benchmark):
         ratio >= target,
         f"{statistics.median(with_fear):.0f} vs {statistics.median(plain):.0f} steps/s",
     )
-    benchmark.extra_info["ratio"] = ratio
-    benchmark.pedantic(lambda: None, rounds=1)
