@@ -164,10 +164,17 @@ class FearMemory(nn.Module, ABC, Generic[ConfigT]):
 
     @property
     def device(self) -> torch.device:
-        """Where the memory's tensors live."""
-        for tensor in itertools.chain(self.parameters(), self.buffers()):
-            return tensor.device
-        return torch.device("cpu")
+        """Where the memory's tensors live (cached; ``.to()`` and friends refresh it)."""
+        cached = self.__dict__.get("_device")
+        if cached is None:
+            cached = next((t.device for t in itertools.chain(self.parameters(), self.buffers())), None)
+            cached = torch.device("cpu") if cached is None else cached
+            self.__dict__["_device"] = cached
+        return cached
+
+    def _apply(self, fn: Any, *args: Any, **kwargs: Any) -> FearMemory:
+        self.__dict__.pop("_device", None)
+        return super()._apply(fn, *args, **kwargs)
 
     def fit(
         self,
@@ -312,10 +319,10 @@ class FearMemory(nn.Module, ABC, Generic[ConfigT]):
             if device.type != "cpu":
                 features = features.to(device)
             values = self.score(features)
-        if values.shape != (len(batch),):
+        if values.shape != batch.shape[:1]:
             raise RuntimeError(
                 f"{type(self).__name__}.score returned shape {tuple(values.shape)} "
-                f"for a batch of {len(batch)}"
+                f"for a batch of {batch.shape[0]}"
             )
         fear = values.to(dtype=torch.float32, device="cpu").numpy()
         if np.isnan(fear).any():

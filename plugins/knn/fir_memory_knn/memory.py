@@ -35,7 +35,9 @@ from fir_memory.memory import Examples
 from fir_memory_knn.search import BinaryIndex, DenseIndex, unpack_bits
 
 SMALL = 2048
-"""Up to this many bit-packed examples are searched through a float copy: fewer operations per call."""
+"""Bit-packed memories up to this size keep a float copy of their rows for small batches."""
+SMALL_WORK = 1 << 18
+"""Batches with queries x stored rows up to this are searched through the float copy."""
 
 
 @dataclass
@@ -71,7 +73,7 @@ class KNNMemory(FearMemory[KNNConfig]):
         self.register_buffer("popcounts", torch.zeros(0, dtype=torch.int32))
         self.register_buffer("keys", torch.zeros(0, feature_dim))
         self.register_buffer("values", torch.zeros(0))
-        self._index: tuple[tuple[int, int, int], BinaryIndex | DenseIndex] | None = None
+        self._index: tuple[tuple[int, int, int], BinaryIndex | DenseIndex, DenseIndex | None] | None = None
 
     @property
     def binary(self) -> bool:
@@ -91,28 +93,32 @@ class KNNMemory(FearMemory[KNNConfig]):
         self.fit_details["stored"] = len(train)
         self.fit_details["storage"] = "bit-packed" if self.binary else "float32"
 
-    def index(self) -> BinaryIndex | DenseIndex:
-        """The search structure over the stored examples (rebuilt when they change).
+    def index(self, batch: int = 1) -> BinaryIndex | DenseIndex:
+        """The search structure over the stored examples for a batch of ``batch`` queries.
 
-        A small bit-packed memory is searched through a float copy of its rows (at most
-        SMALL x F floats, not saved): the same exact distances in fewer operations,
-        which is what counts on every environment step.
+        Rebuilt when the examples change. A small bit-packed memory also keeps a float
+        copy of its rows (at most SMALL x F floats, not saved) and searches small
+        batches through it: the same exact distances in fewer operations, which is what
+        counts on every environment step; large batches go through the bit-packed rows.
         """
-        stamp = (self.packed.data_ptr(), self.keys.data_ptr(), len(self.values))
+        stamp = (self.packed.data_ptr(), self.keys.data_ptr(), self.values.shape[0])
         if self._index is None or self._index[0] != stamp:
+            copy = None
             if not self.binary:
                 index: BinaryIndex | DenseIndex = DenseIndex(self.keys, self.config.metric)
-            elif len(self.packed) <= SMALL:
-                width = self.encoder.feature_dim
-                index = DenseIndex(unpack_bits(self.packed)[:, :width].float())
             else:
                 index = BinaryIndex(self.packed, self.popcounts)
-            self._index = (stamp, index)
-        return self._index[1]
+                if len(self.packed) <= SMALL:
+                    copy = DenseIndex(unpack_bits(self.packed)[:, : self.encoder.feature_dim].float())
+            self._index = (stamp, index, copy)
+        _, index, copy = self._index
+        if copy is not None and batch * copy.keys.shape[0] <= SMALL_WORK:
+            return copy
+        return index
 
     def neighbours(self, features: Tensor, k: int | None = None) -> tuple[Tensor, Tensor]:
         """Distances and indices (B, k) of the k nearest stored examples of encoded features (B, F)."""
-        return self.index().search(features, self.config.k if k is None else k)
+        return self.index(features.shape[0]).search(features, self.config.k if k is None else k)
 
     def kneighbors(self, obs: Any, k: int | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Distances and indices of the k nearest stored examples of observations, nearest first."""
@@ -124,9 +130,9 @@ class KNNMemory(FearMemory[KNNConfig]):
     def score(self, features: Tensor) -> Tensor:
         distance, index = self.neighbours(features)
         if self.config.kernel == "inverse":
-            weights = 1.0 / (distance + self.config.delta)
+            weights = distance.add_(self.config.delta).reciprocal_()
         elif self.config.kernel == "gaussian":
-            weights = torch.exp(-distance / self.config.bandwidth)
+            weights = distance.div_(-self.config.bandwidth).exp_()
         else:
-            weights = torch.ones_like(distance)
-        return (weights * self.values[index]).sum(dim=1) / weights.sum(dim=1).clamp_min(1e-12)
+            return self.values[index].mean(dim=1)
+        return (weights * self.values[index]).sum(dim=1) / weights.sum(dim=1).clamp_min_(1e-30)

@@ -69,25 +69,31 @@ class DenseIndex:
         self.norms = (self.keys * self.keys).sum(dim=1)
 
     def __len__(self) -> int:
-        return len(self.keys)
+        return self.keys.shape[0]
 
     def search(self, queries: Tensor, k: int) -> tuple[Tensor, Tensor]:
         """Distances and indices (B, k) of the k nearest stored rows of each query (B, F), nearest first."""
-        k = min(k, len(self.keys))
+        rows = self.keys.shape[0]
         if self.metric == "cosine":
             queries = torch.nn.functional.normalize(queries, dim=1)
         query_norms = (queries * queries).sum(dim=1, keepdim=True)
+        if rows <= CHUNK:  # the common case on environment steps: one block, no merge
+            return torch.topk(
+                self._distance(queries, query_norms, self.keys, self.norms), min(k, rows), largest=False
+            )
         best = []
-        for start in range(0, len(self.keys), CHUNK):
-            keys = self.keys[start : start + CHUNK]
-            if self.metric == "cosine":
-                distance = 1.0 - queries @ keys.T
-            else:
-                distance = torch.addmm(self.norms[start : start + CHUNK], queries, keys.T, alpha=-2.0)
-                distance.add_(query_norms).clamp_min_(0.0)
-            values, index = torch.topk(distance, min(k, len(keys)), dim=1, largest=False)
+        for start in range(0, rows, CHUNK):
+            distance = self._distance(
+                queries, query_norms, self.keys[start : start + CHUNK], self.norms[start : start + CHUNK]
+            )
+            values, index = torch.topk(distance, min(k, distance.shape[1]), dim=1, largest=False)
             best.append((values, index + start))
-        return _merge(best, k, largest=False)
+        return _merge(best, min(k, rows), largest=False)
+
+    def _distance(self, queries: Tensor, query_norms: Tensor, keys: Tensor, norms: Tensor) -> Tensor:
+        if self.metric == "cosine":
+            return torch.addmm(torch.ones(()), queries, keys.T, alpha=-1.0)
+        return torch.addmm(norms, queries, keys.T, alpha=-2.0).add_(query_norms).clamp_min_(0.0)
 
 
 class BinaryIndex:
