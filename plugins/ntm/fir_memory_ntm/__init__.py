@@ -1,0 +1,1 @@
+"""NTM-style memory-augmented network fear memory for fir-memory, registered as backend ``ntm``."""
