@@ -1,0 +1,266 @@
+"""The NTM-style fear memory: a memory-augmented network with content addressing.
+
+After Graves et al. 2014 (Neural Turing Machines) and Santoro et al. 2016
+(one-shot learning with memory-augmented neural networks):
+
+- a **controller**, a one-hidden-layer network over the shared encoder's
+  features, gives each observation a state ``h``; from ``h`` a read head emits a
+  key ``k`` and a key strength ``beta``, and a write head an erase vector ``e``
+  and an add vector ``a``;
+- a **memory matrix** ``M`` (slots x width) with a parallel **label memory**
+  ``L`` (1 for avoid, 0 for other) and a **usage** per slot;
+- **writing** an example puts ``a`` (with erase ``e``) and its label into the
+  least-recently-used slot, usage decaying by ``usage_decay`` per write;
+- **reading** addresses the memory by content, ``w = softmax(beta * cos(k, M_i))``,
+  and reads ``r = w @ M`` and ``l = w @ L``;
+- a small **head** maps ``[h, r, l]`` to fear in [0, 1].
+
+Training is few-shot, in episodes, through the shared
+:func:`fir_memory.training.train_episodes`: each episode writes a support set
+into a fresh memory, reads it for the queries, and takes one Adam step on their
+cross-entropy. ``fit`` then writes the whole phobia set into the memory that
+``fear`` reads. See the plugin's README for the slot policy and the figures.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal, NamedTuple
+
+import torch
+from torch import Tensor, nn
+
+from fir_memory import FearMemory
+from fir_memory.config import require
+from fir_memory.memory import Examples
+from fir_memory.training import EpisodicConfig, train_episodes
+from fir_memory_ntm import addressing
+
+
+@dataclass
+class NTMConfig(EpisodicConfig):
+    """Settings of the NTM-style memory (and of its few-shot training loop)."""
+
+    episodes: int = 300
+    """Training episodes; one Adam step each."""
+    learning_rate: float = 5e-4
+    """Adam's step size (small, so that held-out accuracy climbs in steps fine enough for the target)."""
+    weight_decay: float = 0.03
+    """Adam's L2 penalty (it drives weights of features never seen in fitting towards zero)."""
+    eval_every: int = 1
+    """Score the held-out examples every this many episodes (for the history and the target)."""
+    hidden: int = 64
+    """Width of the controller's hidden layer (its state h)."""
+    width: int = 32
+    """Width of a memory slot (the key, erase and add vectors)."""
+    slots: int | None = None
+    """Memory slots; None gives one slot per written example, an int caps them (LRU overwrites)."""
+    usage_decay: float = 0.95
+    """Decay of every slot's usage per write (Santoro et al.'s gamma), in [0, 1)."""
+    head_hidden: int = 32
+    """Width of the fear head's hidden layer."""
+    activation: Literal["tanh", "relu"] = "tanh"
+    """Non-linearity of the controller and of the fear head."""
+    max_strength: float = 50.0
+    """Upper bound of the key strength beta, which lies in (0, max_strength)."""
+    head: Literal["gated", "free"] = "gated"
+    """"gated": the head scales the label read's evidence (memory decides); "free": any map of [h, r, l]."""
+    fit_threads: int | None = 1
+    """Torch CPU threads while fitting (its small products run fastest on one); None keeps torch's."""
+
+    def validate(self) -> None:
+        super().validate()
+        require(self, "hidden", self.hidden >= 1, "an integer >= 1")
+        require(self, "width", self.width >= 1, "an integer >= 1")
+        if self.slots is not None:
+            require(self, "slots", self.slots >= 1, "an integer >= 1 or None")
+        require(self, "usage_decay", 0 <= self.usage_decay < 1, "a number in [0, 1)")
+        require(self, "head_hidden", self.head_hidden >= 1, "an integer >= 1")
+        require(self, "max_strength", self.max_strength > 0, "a positive number")
+        if self.fit_threads is not None:
+            require(self, "fit_threads", self.fit_threads >= 1, "an integer >= 1 or None")
+
+
+class MemoryState(NamedTuple):
+    """The contents of a memory: what a write produces and a read consumes."""
+
+    memory: Tensor
+    """(S, D) memory matrix."""
+    labels: Tensor
+    """(S,) label memory: 1 avoid, 0 other."""
+    usage: Tensor
+    """(S,) decaying usage."""
+    written: Tensor
+    """(S,) bool: slots that hold an example."""
+
+
+class NTMMemory(FearMemory[NTMConfig]):
+    """A memory-augmented network: a learned controller writes and reads a slot memory."""
+
+    config_class = NTMConfig
+
+    def build(self, feature_dim: int) -> None:
+        cfg = self.config
+        self.controller = nn.Linear(feature_dim, cfg.hidden)
+        # One product gives, per observation, the key, the key strength and the fear
+        # head's pre-activation from the controller state.
+        self.query_head = nn.Linear(cfg.hidden, cfg.width + 1 + cfg.head_hidden)
+        self.write_head = nn.Linear(cfg.hidden, 2 * cfg.width)
+        # The fear head: act(W_h h + W_r [r, l] + b), then one output unit.
+        self.head_read = nn.Linear(cfg.width + 1, cfg.head_hidden, bias=False)
+        self.head_out = nn.Linear(cfg.head_hidden, 1)
+        slots = 0 if cfg.slots is None else cfg.slots
+        self.register_buffer("memory", torch.zeros(slots, cfg.width))
+        self.register_buffer("label_memory", torch.zeros(slots))
+        self.register_buffer("usage", torch.zeros(slots))
+        self.register_buffer("written", torch.zeros(slots, dtype=torch.bool))
+        # Precomputed at fit time for fast reading (see prepare_readout).
+        self.register_buffer("slot_keys", torch.zeros(0, cfg.width))
+        self.register_buffer("slot_readout", torch.zeros(0, cfg.head_hidden + 1))
+
+    def _act(self, x: Tensor) -> Tensor:
+        return torch.tanh(x) if self.config.activation == "tanh" else torch.relu(x)
+
+    # -- the controller -------------------------------------------------------------
+
+    def controller_state(self, features: Tensor) -> Tensor:
+        """The controller's state h (B, hidden) for encoded observations (B, F)."""
+        return self._act(self.controller(features))
+
+    def query(self, state: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+        """Keys (B, D), key strengths (B,) in (0, max_strength) and the head's part from h (B, Hh)."""
+        out = self.query_head(state)
+        width = self.config.width
+        return out[:, :width], self.config.max_strength * torch.sigmoid(out[:, width]), out[:, width + 1 :]
+
+    def write_vectors(self, state: Tensor) -> tuple[Tensor, Tensor]:
+        """Erase vectors in (0, 1) and add vectors in (-1, 1), both (B, D), from controller states."""
+        out = self.write_head(state)
+        width = self.config.width
+        return torch.sigmoid(out[:, :width]), torch.tanh(out[:, width:])
+
+    def fear_from(self, head_state: Tensor, evidence: Tensor) -> Tensor:
+        """Fear from the head's hidden pre-activation (B, Hh) and the label evidence 2 l - 1 (B,).
+
+        "gated": ``sigmoid(softplus(g) * (2 l - 1))`` with ``g`` the head's output, so
+        that the head sets how sure the fear is and the memory which side of 0.5 it
+        lies on; "free": ``sigmoid(g)``.
+        """
+        out = self.head_out(self._act(head_state)).squeeze(1)
+        if self.config.head == "free":
+            return torch.sigmoid(out)
+        return torch.sigmoid(nn.functional.softplus(out) * evidence)
+
+    # -- writing --------------------------------------------------------------------
+
+    def empty_state(self, count: int) -> MemoryState:
+        """A fresh memory for ``count`` examples: ``slots`` slots, or ``count`` when slots is None."""
+        slots = count if self.config.slots is None else self.config.slots
+        like = self.query_head.weight
+        return MemoryState(
+            memory=like.new_zeros(slots, self.config.width),
+            labels=like.new_zeros(slots),
+            usage=like.new_zeros(slots),
+            written=torch.zeros(slots, dtype=torch.bool, device=like.device),
+        )
+
+    def write(self, state: MemoryState, features: Tensor, labels: Tensor) -> MemoryState:
+        """Write examples, in order, into least-recently-used slots.
+
+        Each example's add vector goes into a slot with its erase vector
+        (``M_i <- M_i * (1 - e) + a``) and its label replaces the slot's label.
+        Up to ``S`` examples at a time go into the ``S`` least-used slots in one
+        indexed write: they are distinct slots, so this equals writing them one by
+        one (see :func:`fir_memory_ntm.addressing.decay_usage`); more examples than
+        slots take ``ceil(N / S)`` such writes, the later overwriting the earlier.
+
+        Args:
+            state: the memory before the writes.
+            features: (N, F) encoded examples.
+            labels: (N,) their labels.
+
+        Returns:
+            The memory after the writes.
+        """
+        erase, add = self.write_vectors(self.controller_state(features))
+        values = labels.to(add.dtype).unsqueeze(1)
+        memory, label_memory, usage, written = state
+        slots = memory.shape[0]
+        for start in range(0, len(features), max(slots, 1)):
+            stop = min(start + slots, len(features))
+            chosen = addressing.least_used(usage, stop - start)
+            memory = addressing.erase_add_slots(memory, chosen, erase[start:stop], add[start:stop])
+            label_memory = addressing.erase_add_slots(
+                label_memory.unsqueeze(1), chosen, torch.ones_like(values[start:stop]), values[start:stop]
+            ).squeeze(1)
+            usage = addressing.decay_usage(usage, chosen, self.config.usage_decay)
+            written = written.index_fill(0, chosen, True)
+        return MemoryState(memory, label_memory, usage, written)
+
+    # -- reading --------------------------------------------------------------------
+
+    def read_fear(self, state: MemoryState, features: Tensor) -> Tensor:
+        """Fear (B,) of encoded observations read from ``state``, differentiably.
+
+        One controller pass and one addressing product for the whole batch; slots
+        never written get no weight (an empty memory reads zeros).
+        """
+        hidden = self.controller_state(features)
+        keys, strength, head_state = self.query(hidden)
+        mask = state.written
+        if bool(mask.all()) or not bool(mask.any()):
+            mask = None
+        weights = addressing.content_weights(keys, strength, state.memory, mask)
+        read = addressing.read(weights, torch.cat([state.memory, state.labels.unsqueeze(1)], dim=1))
+        return self.fear_from(head_state + self.head_read(read), evidence=2.0 * read[:, -1] - 1.0)
+
+    def episode(self, support_x: Tensor, support_y: Tensor, query_x: Tensor) -> Tensor:
+        """One training episode: write the support set into a fresh memory, read the queries."""
+        state = self.write(self.empty_state(len(support_x)), support_x, support_y)
+        return self.read_fear(state, query_x)
+
+    # -- the FearMemory interface ---------------------------------------------------
+
+    def fit_features(self, train: Examples, heldout: Examples) -> list[dict[str, float]]:
+        threads = torch.get_num_threads()
+        if self.config.fit_threads is not None and self.device.type == "cpu":
+            torch.set_num_threads(self.config.fit_threads)
+        try:
+            result = train_episodes(self.episode, self.parameters(), train, heldout, self.config)
+            with torch.no_grad():
+                state = self.write(self.empty_state(len(train)), train.features, train.labels)
+                self.memory, self.label_memory, self.usage, self.written = state
+                self.prepare_readout()
+        finally:
+            torch.set_num_threads(threads)
+        self.fit_details = {
+            **result.details(),
+            "training_heldout_accuracy": result.heldout_accuracy,
+            "slots": int(self.memory.shape[0]),
+            "slots_written": int(self.written.sum()),
+        }
+        return result.history
+
+    def prepare_readout(self) -> None:
+        """Precompute from the written memory what :meth:`score` reads.
+
+        ``slot_keys``: ``max_strength * M_i / |M_i|`` for the written slots; ``slot_readout``:
+        per written slot, ``[M_i, L_i] W_r^T`` (the fear head's read weights applied
+        once here rather than on every read) next to ``2 L_i - 1`` (the label
+        evidence, since the read weights sum to one).
+        """
+        written = self.written
+        values = torch.cat([self.memory[written], self.label_memory[written].unsqueeze(1)], dim=1)
+        self.slot_keys = self.config.max_strength * addressing.normalise_rows(values[:, :-1])
+        self.slot_readout = torch.cat([self.head_read(values), 2.0 * values[:, -1:] - 1.0], dim=1)
+
+    def score(self, features: Tensor) -> Tensor:
+        # read_fear with the readout precomputed. The strength is beta = max_strength * sigmoid(z),
+        # so beta * cos(k, M_i) = (sigmoid(z) / |k|) * (k . slot_keys_i).
+        out = self.query_head(self.controller_state(features))
+        width = self.config.width
+        keys, head_state = out[:, :width], out[:, width + 1 :]
+        scale = torch.sigmoid(out[:, width]) / keys.norm(dim=1).clamp_min(addressing.EPS)
+        weights = torch.softmax((keys @ self.slot_keys.T) * scale.unsqueeze(1), dim=1)
+        read = weights @ self.slot_readout
+        return self.fear_from(head_state + read[:, :-1], evidence=read[:, -1])

@@ -1,0 +1,233 @@
+"""The ntm backend through the fir-memory interface: accuracy, the target, checkpoints, reading."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+import fir_memory
+from fir_memory import ConfigError
+from fir_memory.phobia import PhobiaDataset
+from fir_memory_ntm import MemoryState, NTMConfig, NTMMemory, addressing
+
+
+def test_entry_point_is_discovered():
+    records = {info.name: info for info in fir_memory.list_backends()}
+    assert records["ntm"].distribution == "fir-memory-ntm"
+    assert records["ntm"].value == "fir_memory_ntm.memory:NTMMemory"
+    assert isinstance(fir_memory.create("ntm"), NTMMemory)
+
+
+@pytest.mark.parametrize(
+    ("field", "value"),
+    [
+        ("width", 0),
+        ("hidden", -3),
+        ("head_hidden", 0),
+        ("slots", 0),
+        ("usage_decay", 1.0),
+        ("usage_decay", -0.1),
+        ("max_strength", 0.0),
+        ("head", "linear"),
+        ("activation", "gelu"),
+        ("hidden", 2.5),
+        ("target_accuracy", 1.5),
+        ("episodes", -1),
+        ("fit_threads", 0),
+    ],
+)
+def test_bad_config_names_the_field(field, value):
+    with pytest.raises(ConfigError, match=field) as caught:
+        fir_memory.create("ntm", **{field: value})
+    assert caught.value.field == field
+
+
+def test_heldout_accuracy_with_the_default_config(fitted):
+    _, report = fitted
+    assert report.heldout_accuracy >= 0.90
+    assert report.heldout_size == 512
+    assert report.shots == 64
+    assert report.details["episodes_run"] == NTMConfig().episodes
+    assert report.details["slots"] == report.details["slots_written"] == 128
+
+
+def test_report_accuracy_is_the_one_training_reached(fitted):
+    # The loop evaluates with the whole training set written, as fit leaves the memory.
+    _, report = fitted
+    assert report.heldout_accuracy == pytest.approx(report.details["training_heldout_accuracy"])
+    assert report.history[-1]["heldout_accuracy"] == pytest.approx(report.heldout_accuracy)
+
+
+def test_target_accuracy_stops_training_near_it(phobia):
+    train, heldout = phobia
+    memory = fir_memory.create("ntm", target_accuracy=0.75)
+    report = memory.fit(train, seed=0, heldout=heldout)
+    assert report.details["reached_target"] is True
+    assert report.details["episodes_run"] < memory.config.episodes
+    assert 0.75 <= report.heldout_accuracy <= 0.85
+
+
+def test_fit_restores_the_thread_count(phobia):
+    train, heldout = phobia
+    before = torch.get_num_threads()
+    seen = []
+    memory = fir_memory.create("ntm", episodes=2, fit_threads=1)
+    original = memory.episode
+    memory.episode = lambda *args: seen.append(torch.get_num_threads()) or original(*args)
+    memory.fit(train, seed=0, heldout=heldout)
+    assert seen and set(seen) == {1}
+    assert torch.get_num_threads() == before
+
+
+def test_same_seed_same_fear_other_seed_other_fear(phobia):
+    train, heldout = phobia
+    fears = []
+    for seed in (3, 3, 4):
+        memory = fir_memory.create("ntm", episodes=20)
+        memory.fit(train, seed=seed, heldout=heldout)
+        fears.append(memory.fear(heldout.obs))
+    assert np.array_equal(fears[0], fears[1])
+    assert not np.allclose(fears[0], fears[2])
+
+
+def test_save_and_load_give_identical_fear(fitted, phobia, tmp_path):
+    memory, _ = fitted
+    _, heldout = phobia
+    path = tmp_path / "ntm.safetensors"
+    memory.save(path)
+    loaded = fir_memory.load(path)
+    assert isinstance(loaded, NTMMemory)
+    assert torch.equal(loaded.memory, memory.memory)
+    assert torch.equal(loaded.label_memory, memory.label_memory)
+    assert torch.equal(loaded.usage, memory.usage)
+    assert np.array_equal(loaded.fear(heldout.obs), memory.fear(heldout.obs))
+
+
+def test_memory_contents_are_in_the_saved_state(fitted):
+    memory, _ = fitted
+    state = memory.state_dict()
+    for name in ("memory", "label_memory", "usage", "written", "slot_keys", "slot_readout"):
+        assert name in state
+    assert state["memory"].shape == (128, memory.config.width)
+    assert float(state["memory"].abs().sum()) > 0
+
+
+def test_fast_read_equals_the_training_read(fitted, phobia):
+    memory, _ = fitted
+    _, heldout = phobia
+    features = memory.encoder.encode(memory.encoder.batch(heldout.obs)[0])
+    state = MemoryState(memory.memory, memory.label_memory, memory.usage, memory.written)
+    with torch.no_grad():
+        torch.testing.assert_close(memory.score(features), memory.read_fear(state, features))
+
+
+def test_reading_leaves_the_memory_alone(fitted, phobia):
+    memory, _ = fitted
+    _, heldout = phobia
+    before = {name: value.clone() for name, value in memory.state_dict().items()}
+    first = memory.fear(heldout.obs[:8])
+    second = memory.fear(heldout.obs[:8])
+    assert np.array_equal(first, second)
+    for name, value in memory.state_dict().items():
+        assert torch.equal(value, before[name]), name
+
+
+def test_fear_is_one_controller_pass_for_the_batch(fitted, phobia):
+    memory, _ = fitted
+    _, heldout = phobia
+    calls = []
+    handle = memory.controller.register_forward_hook(lambda module, args, out: calls.append(out.shape))
+    try:
+        batch = memory.fear(heldout.obs[:8])
+    finally:
+        handle.remove()
+    assert calls == [torch.Size([8, memory.config.hidden])]
+    singles = np.array([memory.fear(obs) for obs in heldout.obs[:8]])
+    np.testing.assert_allclose(batch, singles, atol=1e-6)
+    assert isinstance(memory.fear(heldout.obs[0]), float)
+    assert ((batch >= 0) & (batch <= 1)).all()
+
+
+def test_gated_fear_takes_its_side_from_the_label_memory(fitted, phobia):
+    # Flipping every stored label turns the memory's verdicts around: what it feared
+    # it now calls safe and the other way round, whatever the controller state says.
+    memory, _ = fitted
+    _, heldout = phobia
+    fear = memory.fear(heldout.obs)
+    saved = memory.label_memory.clone()
+    try:
+        memory.label_memory = 1.0 - saved
+        memory.prepare_readout()
+        flipped = memory.fear(heldout.obs)
+    finally:
+        memory.label_memory = saved
+        memory.prepare_readout()
+    decided = np.abs(fear - 0.5) > 1e-4
+    assert decided.mean() > 0.95
+    assert np.array_equal(fear[decided] >= 0.5, flipped[decided] < 0.5)
+    assert np.array_equal(memory.fear(heldout.obs), fear)
+
+
+def small_memory(**config) -> NTMMemory:
+    memory = fir_memory.create("ntm", encoder="vector", width=2, hidden=4, head_hidden=3, **config)
+    memory.build(4)
+    return memory
+
+
+def test_batched_lru_write_equals_writing_one_at_a_time():
+    torch.manual_seed(0)
+    memory = small_memory(slots=3, usage_decay=0.9)
+    x, y = torch.randn(7, 4), torch.tensor([0, 1, 1, 0, 1, 0, 1])
+    with torch.no_grad():
+        state = memory.write(memory.empty_state(7), x, y)
+        erase, add = memory.write_vectors(memory.controller_state(x))
+    slots_memory, labels, usage = torch.zeros(3, 2), torch.zeros(3, 1), torch.zeros(3)
+    order = []
+    for j in range(7):
+        slot = addressing.least_used(usage)
+        order.append(int(slot))
+        one_hot = torch.eye(3)[slot].squeeze(0)
+        slots_memory = addressing.erase_add(slots_memory, one_hot, erase[j], add[j])
+        labels = addressing.erase_add(labels, one_hot, torch.ones(1), y[j : j + 1].float())
+        usage = addressing.decay_usage(usage, slot, 0.9)
+    assert order == [0, 1, 2, 0, 1, 2, 0]
+    torch.testing.assert_close(state.memory, slots_memory)
+    torch.testing.assert_close(state.labels, labels.squeeze(1))
+    torch.testing.assert_close(state.usage, usage)
+    # the memory holds the last three examples; the labels are theirs
+    assert state.labels.tolist() == [1.0, 1.0, 0.0]  # examples 6, 4, 5 in slots 0, 1, 2
+    assert state.written.all()
+
+
+def test_capped_memory_keeps_the_latest_writes(phobia):
+    train, heldout = phobia
+    memory = fir_memory.create("ntm", slots=16, episodes=5)
+    report = memory.fit(train, seed=0, heldout=heldout)
+    assert report.details["slots"] == report.details["slots_written"] == 16
+    assert memory.label_memory.tolist() == train.labels[-16:].astype(float).tolist()
+    assert memory.slot_keys.shape == (16, memory.config.width)
+
+
+def test_unwritten_slots_are_not_read():
+    torch.manual_seed(0)
+    memory = small_memory(slots=5)
+    x, y = torch.randn(2, 4), torch.tensor([1, 1])
+    with torch.no_grad():
+        state = memory.write(memory.empty_state(2), x, y)
+        assert state.written.tolist() == [True, True, False, False, False]
+        fear = memory.read_fear(state, torch.randn(6, 4))
+    # only avoid examples are stored, so everything read is feared
+    assert (fear > 0.5).all()
+
+
+def test_vector_encoder_learns_a_rule_beyond_minigrid():
+    rng = np.random.default_rng(0)
+    x = rng.normal(size=(200, 6)).astype(np.float32)
+    y = (x[:, 0] + x[:, 1] > 0).astype(np.int64)
+    data = PhobiaDataset(x[:120], y[:120])
+    heldout = PhobiaDataset(x[120:], y[120:])
+    memory = fir_memory.create("ntm", encoder="vector", episodes=100)
+    report = memory.fit(data, seed=0, heldout=heldout)
+    assert report.heldout_accuracy >= 0.85
+    assert memory.memory.shape == (120, memory.config.width)
