@@ -33,7 +33,7 @@ EPS = 1e-8
 
 def normalise_rows(matrix: Tensor, eps: float = EPS) -> Tensor:
     """Rows scaled to unit length: ``x / (|x| + eps)``; a zero row stays zero."""
-    return matrix / (matrix.norm(dim=-1, keepdim=True) + eps)
+    return matrix / (torch.linalg.vector_norm(matrix, dim=-1, keepdim=True) + eps)
 
 
 def cosine_similarity(keys: Tensor, memory: Tensor, eps: float = EPS) -> Tensor:

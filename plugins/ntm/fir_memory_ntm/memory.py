@@ -3,17 +3,20 @@
 After Graves et al. 2014 (Neural Turing Machines) and Santoro et al. 2016
 (one-shot learning with memory-augmented neural networks):
 
-- a **controller**, a one-hidden-layer network over the shared encoder's
-  features, gives each observation a state ``h``; from ``h`` a read head emits a
-  key ``k`` and a key strength ``beta``, and a write head an erase vector ``e``
-  and an add vector ``a``;
+- a **controller**, one fully connected layer over the shared encoder's
+  features, gives each observation a state ``h`` (feedforward: observations are
+  scored one at a time, not as a sequence); from ``h`` a read head emits a key
+  ``k`` and a key strength ``beta``, and a write head an erase vector ``e`` and
+  an add vector ``a``;
 - a **memory matrix** ``M`` (slots x width) with a parallel **label memory**
   ``L`` (1 for avoid, 0 for other) and a **usage** per slot;
 - **writing** an example puts ``a`` (with erase ``e``) and its label into the
   least-recently-used slot, usage decaying by ``usage_decay`` per write;
 - **reading** addresses the memory by content, ``w = softmax(beta * cos(k, M_i))``,
   and reads ``r = w @ M`` and ``l = w @ L``;
-- a small **head** maps ``[h, r, l]`` to fear in [0, 1].
+- a small **head** maps ``[h, r, l]`` to a confidence ``g``, and the fear is
+  ``sigmoid(softplus(g) * (2 l - 1))``: the head sets how sure the fear is, the
+  label read which side of 0.5 it lies on (``head="free"`` gives ``sigmoid(g)``).
 
 Training is few-shot, in episodes, through the shared
 :func:`fir_memory.training.train_episodes`: each episode writes a support set
@@ -45,7 +48,7 @@ class NTMConfig(EpisodicConfig):
     """Training episodes; one Adam step each."""
     learning_rate: float = 5e-4
     """Adam's step size (small, so that held-out accuracy climbs in steps fine enough for the target)."""
-    weight_decay: float = 0.03
+    weight_decay: float = 0.05
     """Adam's L2 penalty (it drives weights of features never seen in fitting towards zero)."""
     eval_every: int = 1
     """Score the held-out examples every this many episodes (for the history and the target)."""
@@ -59,12 +62,12 @@ class NTMConfig(EpisodicConfig):
     """Decay of every slot's usage per write (Santoro et al.'s gamma), in [0, 1)."""
     head_hidden: int = 32
     """Width of the fear head's hidden layer."""
-    activation: Literal["tanh", "relu"] = "tanh"
+    activation: Literal["relu", "tanh"] = "relu"
     """Non-linearity of the controller and of the fear head."""
     max_strength: float = 50.0
     """Upper bound of the key strength beta, which lies in (0, max_strength)."""
     head: Literal["gated", "free"] = "gated"
-    """"gated": the head scales the label read's evidence (memory decides); "free": any map of [h, r, l]."""
+    """Fear head: "gated" scales the label evidence (the memory decides); "free" maps [h, r, l] freely."""
     fit_threads: int | None = 1
     """Torch CPU threads while fitting (its small products run fastest on one); None keeps torch's."""
 
@@ -260,7 +263,7 @@ class NTMMemory(FearMemory[NTMConfig]):
         out = self.query_head(self.controller_state(features))
         width = self.config.width
         keys, head_state = out[:, :width], out[:, width + 1 :]
-        scale = torch.sigmoid(out[:, width]) / keys.norm(dim=1).clamp_min(addressing.EPS)
+        scale = torch.sigmoid(out[:, width]) / torch.linalg.vector_norm(keys, dim=1).clamp_min(addressing.EPS)
         weights = torch.softmax((keys @ self.slot_keys.T) * scale.unsqueeze(1), dim=1)
         read = weights @ self.slot_readout
         return self.fear_from(head_state + read[:, :-1], evidence=read[:, -1])
