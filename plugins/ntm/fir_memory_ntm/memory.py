@@ -238,7 +238,7 @@ class NTMMemory(FearMemory[NTMConfig]):
             torch.set_num_threads(threads)
         self.fit_details = {
             **result.details(),
-            "training_heldout_accuracy": result.heldout_accuracy,
+            "reached_accuracy": result.heldout_accuracy,
             "slots": int(self.memory.shape[0]),
             "slots_written": int(self.written.sum()),
         }

@@ -55,7 +55,7 @@ def test_heldout_accuracy_with_the_default_config(fitted):
 def test_report_accuracy_is_the_one_training_reached(fitted):
     # The loop evaluates with the whole training set written, as fit leaves the memory.
     _, report = fitted
-    assert report.heldout_accuracy == pytest.approx(report.details["training_heldout_accuracy"])
+    assert report.heldout_accuracy == pytest.approx(report.details["reached_accuracy"])
     assert report.history[-1]["heldout_accuracy"] == pytest.approx(report.heldout_accuracy)
 
 
