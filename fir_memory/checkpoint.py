@@ -121,10 +121,11 @@ def load(path: str | os.PathLike[str]) -> FearMemory:
         backend = metadata["backend"]
     except (KeyError, json.JSONDecodeError) as error:
         raise CheckpointError(f"{where!r} has a damaged header: {error}") from error
-    memory = create(backend, **config)
-    memory.encoder.load_state(encoder_state)
-    if memory.encoder.feature_dim is not None:
-        memory.build(memory.encoder.feature_dim)
+    with torch.random.fork_rng(devices=[]):  # loading leaves the global RNG alone
+        memory = create(backend, **config)
+        memory.encoder.load_state(encoder_state)
+        if memory.encoder.feature_dim is not None:
+            memory.build(memory.encoder.feature_dim)
     try:
         with safe_open(where, framework="pt") as archive:
             state = {key: archive.get_tensor(key) for key in archive.keys()}

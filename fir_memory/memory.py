@@ -74,19 +74,20 @@ class FitReport:
         return asdict(self)
 
     def __str__(self) -> str:
-        lines = [
-            f"backend            {self.backend}",
-            f"shots per class    {self.shots}",
-            f"train accuracy     {self.train_accuracy:.3f}",
-            f"held-out accuracy  {self.heldout_accuracy:.3f}  (n={self.heldout_size})",
-            f"balanced accuracy  {self.balanced_accuracy:.3f}",
-            f"fit seconds        {self.seconds:.2f}",
-            f"seed               {self.seed}",
+        rows = [
+            ("backend", self.backend),
+            ("shots per class", self.shots),
+            ("train accuracy", f"{self.train_accuracy:.3f}"),
+            ("held-out accuracy", f"{self.heldout_accuracy:.3f}  (n={self.heldout_size})"),
+            ("balanced accuracy", f"{self.balanced_accuracy:.3f}"),
+            ("fit seconds", f"{self.seconds:.2f}"),
+            ("seed", self.seed),
         ]
         if self.history:
-            lines.append(f"history            {len(self.history)} logged steps")
-        lines += [f"{key:<18} {value}" for key, value in self.details.items()]
-        return "\n".join(lines)
+            rows.append(("history", f"{len(self.history)} logged steps"))
+        rows += list(self.details.items())
+        width = max(len(str(key)) for key, _ in rows)
+        return "\n".join(f"{key:<{width}}  {value}" for key, value in rows)
 
 
 class FearMemory(nn.Module, ABC, Generic[ConfigT]):

@@ -140,3 +140,13 @@ def test_saving_an_unregistered_class_is_refused(tmp_path):
     with pytest.raises(CheckpointError, match="not registered"):
         Unregistered().save(tmp_path / "x.safetensors")
     assert not (tmp_path / "x.safetensors").exists()
+
+
+def test_loading_leaves_the_global_rng_alone(tmp_path, fitted_knn):
+    path = tmp_path / "knn.safetensors"
+    fitted_knn.save(path)
+    torch.manual_seed(11)
+    expected = torch.rand(1)
+    torch.manual_seed(11)
+    fir_memory.load(path)
+    assert torch.equal(torch.rand(1), expected)

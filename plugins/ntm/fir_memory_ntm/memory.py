@@ -68,8 +68,6 @@ class NTMConfig(EpisodicConfig):
     """Upper bound of the key strength beta, which lies in (0, max_strength)."""
     head: Literal["gated", "free"] = "gated"
     """Fear head: "gated" scales the label evidence (the memory decides); "free" maps [h, r, l] freely."""
-    fit_threads: int | None = 1
-    """Torch CPU threads while fitting (its small products run fastest on one); None keeps torch's."""
 
     def validate(self) -> None:
         super().validate()
@@ -80,8 +78,6 @@ class NTMConfig(EpisodicConfig):
         require(self, "usage_decay", 0 <= self.usage_decay < 1, "a number in [0, 1)")
         require(self, "head_hidden", self.head_hidden >= 1, "an integer >= 1")
         require(self, "max_strength", self.max_strength > 0, "a positive number")
-        if self.fit_threads is not None:
-            require(self, "fit_threads", self.fit_threads >= 1, "an integer >= 1 or None")
 
 
 class MemoryState(NamedTuple):
@@ -167,7 +163,7 @@ class NTMMemory(FearMemory[NTMConfig]):
             written=torch.zeros(slots, dtype=torch.bool, device=like.device),
         )
 
-    def write(self, state: MemoryState, features: Tensor, labels: Tensor) -> MemoryState:
+    def write_slots(self, state: MemoryState, features: Tensor, labels: Tensor) -> MemoryState:
         """Write examples, in order, into least-recently-used slots.
 
         Each example's add vector goes into a slot with its erase vector
@@ -219,23 +215,15 @@ class NTMMemory(FearMemory[NTMConfig]):
 
     def episode(self, support_x: Tensor, support_y: Tensor, query_x: Tensor) -> Tensor:
         """One training episode: write the support set into a fresh memory, read the queries."""
-        state = self.write(self.empty_state(len(support_x)), support_x, support_y)
+        state = self.write_slots(self.empty_state(len(support_x)), support_x, support_y)
         return self.read_fear(state, query_x)
 
     # -- the FearMemory interface ---------------------------------------------------
 
     def fit_features(self, train: Examples, heldout: Examples) -> list[dict[str, float]]:
-        threads = torch.get_num_threads()
-        if self.config.fit_threads is not None and self.device.type == "cpu":
-            torch.set_num_threads(self.config.fit_threads)
-        try:
-            result = train_episodes(self.episode, self.parameters(), train, heldout, self.config)
-            with torch.no_grad():
-                state = self.write(self.empty_state(len(train)), train.features, train.labels)
-                self.memory, self.label_memory, self.usage, self.written = state
-                self.prepare_readout()
-        finally:
-            torch.set_num_threads(threads)
+        result = train_episodes(self.episode, self.parameters(), train, heldout, self.config)
+        with torch.no_grad():
+            self.write_features(train)
         self.fit_details = {
             **result.details(),
             "reached_accuracy": result.heldout_accuracy,
@@ -243,6 +231,11 @@ class NTMMemory(FearMemory[NTMConfig]):
             "slots_written": int(self.written.sum()),
         }
         return result.history
+
+    def write_features(self, examples: Examples) -> None:
+        state = self.write_slots(self.empty_state(len(examples)), examples.features, examples.labels)
+        self.memory, self.label_memory, self.usage, self.written = state
+        self.prepare_readout()
 
     def prepare_readout(self) -> None:
         """Precompute from the written memory what :meth:`score` reads.

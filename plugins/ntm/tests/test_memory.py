@@ -34,7 +34,6 @@ def test_entry_point_is_discovered():
         ("hidden", 2.5),
         ("target_accuracy", 1.5),
         ("episodes", -1),
-        ("fit_threads", 0),
     ],
 )
 def test_bad_config_names_the_field(field, value):
@@ -66,18 +65,6 @@ def test_target_accuracy_stops_training_near_it(phobia):
     assert report.details["reached_target"] is True
     assert report.details["episodes_run"] < memory.config.episodes
     assert 0.75 <= report.heldout_accuracy <= 0.85
-
-
-def test_fit_restores_the_thread_count(phobia):
-    train, heldout = phobia
-    before = torch.get_num_threads()
-    seen = []
-    memory = fir_memory.create("ntm", episodes=2, fit_threads=1)
-    original = memory.episode
-    memory.episode = lambda *args: seen.append(torch.get_num_threads()) or original(*args)
-    memory.fit(train, seed=0, heldout=heldout)
-    assert seen and set(seen) == {1}
-    assert torch.get_num_threads() == before
 
 
 def test_same_seed_same_fear_other_seed_other_fear(phobia):
@@ -180,7 +167,7 @@ def test_batched_lru_write_equals_writing_one_at_a_time():
     memory = small_memory(slots=3, usage_decay=0.9)
     x, y = torch.randn(7, 4), torch.tensor([0, 1, 1, 0, 1, 0, 1])
     with torch.no_grad():
-        state = memory.write(memory.empty_state(7), x, y)
+        state = memory.write_slots(memory.empty_state(7), x, y)
         erase, add = memory.write_vectors(memory.controller_state(x))
     slots_memory, labels, usage = torch.zeros(3, 2), torch.zeros(3, 1), torch.zeros(3)
     order = []
@@ -214,7 +201,7 @@ def test_unwritten_slots_are_not_read():
     memory = small_memory(slots=5)
     x, y = torch.randn(2, 4), torch.tensor([1, 1])
     with torch.no_grad():
-        state = memory.write(memory.empty_state(2), x, y)
+        state = memory.write_slots(memory.empty_state(2), x, y)
         assert state.written.tolist() == [True, True, False, False, False]
         fear = memory.read_fear(state, torch.randn(6, 4))
     # only avoid examples are stored, so everything read is feared
@@ -231,3 +218,14 @@ def test_vector_encoder_learns_a_rule_beyond_minigrid():
     report = memory.fit(data, seed=0, heldout=heldout)
     assert report.heldout_accuracy >= 0.85
     assert memory.memory.shape == (120, memory.config.width)
+
+
+def test_write_fills_a_fresh_memory_with_the_learned_controller(phobia):
+    train, heldout = phobia
+    memory = fir_memory.create("ntm", episodes=40)
+    memory.fit(train, seed=0, heldout=heldout)
+    controller = memory.controller.weight.detach().clone()
+    memory.write(heldout)
+    assert torch.equal(memory.controller.weight, controller)
+    assert memory.memory.shape[0] == len(heldout) and bool(memory.written.all())
+    assert memory.accuracy(heldout) > memory.accuracy(train) - 0.1
