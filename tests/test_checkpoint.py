@@ -142,9 +142,11 @@ def test_saving_an_unregistered_class_is_refused(tmp_path):
     assert not (tmp_path / "x.safetensors").exists()
 
 
-def test_loading_leaves_the_global_rng_alone(tmp_path, fitted_knn):
-    path = tmp_path / "knn.safetensors"
-    fitted_knn.save(path)
+def test_loading_leaves_the_global_rng_alone(tmp_path, phobia_pair):
+    path = tmp_path / "hopfield.safetensors"
+    learned = fir_memory.create("hopfield", episodes=1)  # its build() initialises a projection
+    learned.fit(phobia_pair[0], heldout=phobia_pair[1])
+    learned.save(path)
     torch.manual_seed(11)
     expected = torch.rand(1)
     torch.manual_seed(11)
