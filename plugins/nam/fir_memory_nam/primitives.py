@@ -23,8 +23,11 @@ without a loop over the writes:
   diag(p_w) V - diag(p_e) K M_0^T``, solved by one triangular solve, then
   ``M_N = M_0 + U^T K`` (the WY/UT form used for delta-rule networks). This is
   exact in exact arithmetic, not an approximation; in floating point it differs
-  from the loop only by rounding. Cost: O(N^2 (key_dim + value_dim)) instead of N
-  sequential steps, and it is differentiable.
+  from the loop only by rounding. Writes go in blocks of ``BLOCK``, each block
+  solved this way from the memory the previous one left, so the cost is
+  O(N * BLOCK * (key_dim + value_dim)) time and O(BLOCK^2) memory instead of N
+  sequential steps (a single block of 65,536 writes would need a 17 GB system);
+  it is differentiable.
 """
 
 from __future__ import annotations
@@ -34,6 +37,9 @@ from torch import Tensor
 
 EPS = 1e-8
 """Norm below which a key or query is treated as zero when normalising."""
+
+BLOCK = 1024
+"""Writes solved together by :func:`write_parallel`."""
 
 Probability = float | Tensor
 
@@ -131,6 +137,15 @@ def write_parallel(
     if no_erase:
         return memory + (p_w * values).transpose(-1, -2) @ k
     p_e = _per_write(p_e, k).expand(k.shape[:-1]).unsqueeze(-1)
+    for start in range(0, k.shape[-2], BLOCK):
+        stop = start + BLOCK
+        memory = _solve_block(memory, k[..., start:stop, :], values[..., start:stop, :],
+                              p_w[..., start:stop, :], p_e[..., start:stop, :])  # fmt: skip
+    return memory
+
+
+def _solve_block(memory: Tensor, k: Tensor, values: Tensor, p_w: Tensor, p_e: Tensor) -> Tensor:
+    """One block of erasing writes as a unit lower-triangular solve (unit keys, (..., n, 1) probabilities)."""
     n = k.shape[-2]
     gram = torch.tril(k @ k.transpose(-1, -2), diagonal=-1)  # (k_t . k_s) for s < t
     system = torch.eye(n, dtype=k.dtype, device=k.device) + p_e * gram

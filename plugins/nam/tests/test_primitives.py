@@ -141,3 +141,18 @@ def test_parallel_write_has_the_gradients_of_the_loop() -> None:
         (writer(memory, k, values, 0.9, 0.8) * weights).sum().backward()
         grads.append(k.grad)
     assert_close(grads[1], grads[0], atol=1e-10, rtol=1e-10)
+
+
+def test_parallel_writes_in_several_blocks_equal_the_loop(monkeypatch):
+    from fir_memory_nam import primitives
+
+    monkeypatch.setattr(primitives, "BLOCK", 4)
+    generator = torch.Generator().manual_seed(5)
+    keys = torch.randn(11, 6, generator=generator, dtype=torch.float64)
+    values = torch.randn(11, 2, generator=generator, dtype=torch.float64)
+    p_e = torch.rand(11, generator=generator, dtype=torch.float64)
+    start = torch.randn(2, 6, generator=generator, dtype=torch.float64)
+    expected = primitives.write_sequence(start, keys, values, 0.7, p_e)
+    torch.testing.assert_close(
+        primitives.write_parallel(start, keys, values, 0.7, p_e), expected, rtol=1e-12, atol=1e-12
+    )
