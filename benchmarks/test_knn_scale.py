@@ -51,7 +51,10 @@ def test_knn_at_scale(data, focus, benchmark):
     ours, theirs = paired_seconds(ours_search, partial(flat.search, query_features.numpy(), K), budget=10)
     distance, found = ours_search()
     flat_distance, flat_found = flat.search(query_features.numpy(), K)
-    same = bool(np.array_equal(distance.numpy(), flat_distance))
+    if focus is None:  # integer Hamming distances: bit-for-bit the same
+        same = bool(np.array_equal(distance.numpy(), flat_distance))
+    else:  # float distances: equal up to rounding, so near-ties may order differently
+        same = bool(np.allclose(distance.numpy(), flat_distance, rtol=1e-5, atol=1e-5))
     sets = np.mean([set(a) == set(b) for a, b in zip(found.numpy(), flat_found, strict=True)])
     target = 0.6 if focus is None else 1.5
     note = (
@@ -73,4 +76,4 @@ def test_knn_at_scale(data, focus, benchmark):
         record(f"{SECTION}: search time / faiss IndexBinaryFlat", label, ours / theirs, "", None,
                f"{ours:.2f} s vs {theirs:.2f} s")  # fmt: skip
     benchmark.pedantic(ours_search, rounds=1)
-    assert same, "the search must be exact"
+    assert same, "the search must be exact (up to float rounding with the focus encoder)"

@@ -1,8 +1,16 @@
-"""Training overhead: PPO steps per second with the fear reward against plain PPO, side by side."""
+"""Training overhead: PPO steps per second with the fear reward against plain PPO, side by side.
+
+PPO runs with a learning rate of 0, so that both runs see exactly the same
+trajectories (the policy never changes) and the only difference between them is
+the cost of the fear reward, not what a differently rewarded agent happens to do.
+Every other part of PPO (rollouts, advantage estimates, four epochs of gradients)
+runs as usual. Runs alternate, and each condition's fastest run counts (on a
+fixed workload, noise only ever adds time). The share of the training time spent
+in the fear wrapper itself is timed inside the run too, as a check on the ratio.
+"""
 
 from __future__ import annotations
 
-import statistics
 import time
 
 import pytest
@@ -17,31 +25,59 @@ from fir_memory.reward import VecFearReward
 
 from .conftest import record
 
-STEPS = 4096
-ROUNDS = 3
+STEPS = 8192
+ROUNDS = 5
 ENV = "MiniGrid-LavaGapS7-v0"
 TARGETS = {"ntm": 0.90}
 DEFAULT_TARGET = 0.95
 
 
-def steps_per_second(memory) -> float:
+class TimedFearReward(VecFearReward):
+    """VecFearReward that keeps the seconds spent in its own work (the wrapped env's excluded)."""
+
+    seconds = 0.0
+
+    def step_wait(self):
+        start = time.perf_counter()
+        inner = self.venv.step_wait
+        inner_seconds = 0.0
+
+        def timed():
+            nonlocal inner_seconds
+            began = time.perf_counter()
+            result = inner()
+            inner_seconds += time.perf_counter() - began
+            return result
+
+        self.venv.step_wait = timed
+        try:
+            return super().step_wait()
+        finally:
+            del self.venv.step_wait
+            self.seconds += time.perf_counter() - start - inner_seconds
+
+
+def run(memory) -> tuple[float, float]:
+    """Steps per second of one PPO run, and the share of its time spent in the fear wrapper."""
     venv = make_training_venv(ENV, 8, 400, seed=0)
     if memory is not None:
-        venv = VecFearReward(venv, memory, scale=0.01)
+        venv = TimedFearReward(venv, memory, scale=0.01)
     model = PPO(
         "CnnPolicy",
         venv,
         n_steps=128,
         batch_size=256,
         n_epochs=4,
-        learning_rate=1e-3,
+        learning_rate=0.0,
         policy_kwargs={"features_extractor_class": MinigridFeaturesExtractor, "normalize_images": False},
         seed=0,
         device="cpu",
     )
     start = time.perf_counter()
     model.learn(STEPS)
-    return model.num_timesteps / (time.perf_counter() - start)
+    seconds = time.perf_counter() - start
+    share = venv.seconds / seconds if memory is not None else 0.0
+    return model.num_timesteps / seconds, share
 
 
 @pytest.mark.parametrize("name", backend_names())
@@ -51,20 +87,19 @@ def test_training_overhead(name, phobia_pair):
     try:
         memory = fir_memory.create(name)
         memory.fit(phobia_pair[0], heldout=phobia_pair[1])
-        steps_per_second(None)  # warm-up
-        with_fear, plain = [], []
+        run(None)  # warm-up
+        with_fear, plain, shares = [], [], []
         for _ in range(ROUNDS):
-            with_fear.append(steps_per_second(memory))
-            plain.append(steps_per_second(None))
+            speed, share = run(memory)
+            with_fear.append(speed)
+            shares.append(share)
+            plain.append(run(None)[0])
     finally:
         torch.set_num_threads(threads)
-    ratio = statistics.median(with_fear) / statistics.median(plain)
+    ratio = max(with_fear) / max(plain)
     target = TARGETS.get(name, DEFAULT_TARGET)
-    record(
-        "training: PPO steps/s with VecFearReward / plain PPO (8 envs)",
-        name,
-        ratio,
-        f">= {target:g}",
-        ratio >= target,
-        f"{statistics.median(with_fear):.0f} vs {statistics.median(plain):.0f} steps/s",
+    note = (
+        f"{max(with_fear):.0f} vs {max(plain):.0f} steps/s; {min(shares):.1%} of the time in the fear wrapper"
     )
+    record("training: PPO steps/s with VecFearReward / plain PPO (8 envs)", name, ratio, f">= {target:g}",
+           ratio >= target, note)  # fmt: skip

@@ -21,6 +21,9 @@ from fir_memory.errors import ObservationError
 
 ArrayLike = np.ndarray | Tensor
 
+_NUMPY_BATCH = 1024
+"""Batches up to this size are one-hot encoded in numpy, larger ones in torch."""
+
 
 class Encoder(ABC):
     """Turns a batch of observations into features of a fixed width."""
@@ -58,9 +61,7 @@ class Encoder(ABC):
         """Restore what :meth:`state` returned."""
 
 
-def _as_tensor(obs: Any) -> Tensor:
-    if isinstance(obs, Tensor):
-        return obs.detach()
+def _as_array(obs: Any) -> np.ndarray:
     if isinstance(obs, (list, tuple)):
         obs = np.asarray(obs)
     if not isinstance(obs, np.ndarray):
@@ -69,7 +70,13 @@ def _as_tensor(obs: Any) -> Tensor:
         )
     if obs.dtype == object:
         raise ObservationError("expected a numeric array of observations, got dtype object")
-    return torch.from_numpy(np.ascontiguousarray(obs))
+    return obs
+
+
+def _as_tensor(obs: Any) -> Tensor:
+    if isinstance(obs, Tensor):
+        return obs.detach()
+    return torch.from_numpy(np.ascontiguousarray(_as_array(obs)))
 
 
 class MiniGridEncoder(Encoder):
@@ -103,6 +110,8 @@ class MiniGridEncoder(Encoder):
         self._offsets = starts.reshape(1, cells * per_cell)
         weights = self._focus_weights(focus_sigma).reshape(cells, 1).expand(cells, per_cell)
         self._slot_weights = weights.reshape(1, cells * per_cell).contiguous()
+        self._offsets_numpy = self._offsets.numpy().astype(np.int64)
+        self._slot_weights_numpy = self._slot_weights.numpy().ravel()
 
     @staticmethod
     def _focus_weights(focus_sigma: float | None) -> Tensor:
@@ -116,42 +125,41 @@ class MiniGridEncoder(Encoder):
         return torch.exp(-distance / focus_sigma)
 
     def batch(self, obs: Any) -> tuple[Tensor, bool]:
+        # Checked in numpy, whose calls cost a fraction of torch's on arrays this small:
+        # this runs on every environment step.
         if isinstance(obs, dict):
             raise ObservationError(
                 "got a dict observation; pass its 'image' entry (the fear wrappers do this for you)"
             )
-        tensor = _as_tensor(obs)
-        expected = (codes.VIEW_SIZE, codes.VIEW_SIZE, codes.CHANNELS)
-        if tensor.ndim not in (3, 4) or tuple(tensor.shape[-3:]) != expected:
+        array = obs.detach().cpu().numpy() if isinstance(obs, Tensor) else _as_array(obs)
+        shape = array.shape
+        if array.ndim not in (3, 4) or shape[-3:] != (codes.VIEW_SIZE, codes.VIEW_SIZE, codes.CHANNELS):
             hint = ""
-            if tensor.ndim in (3, 4) and tuple(tensor.shape[-3:]) == (3, 7, 7):
+            if array.ndim in (3, 4) and shape[-3:] == (3, 7, 7):
                 hint = " (it looks channel-first: put the fear wrapper inside VecTransposeImage)"
-            elif tensor.ndim in (3, 4) and tensor.shape[-1] == 3 and tensor.shape[-2] > 7:
+            elif array.ndim in (3, 4) and shape[-1] == 3 and shape[-2] > 7:
                 hint = " (it looks like RGB pixels: use MiniGrid's symbolic 'image', not a render)"
             raise ObservationError(
-                f"expected MiniGrid symbolic images of shape (7, 7, 3) or (B, 7, 7, 3), "
-                f"got shape {tuple(tensor.shape)}{hint}"
+                f"expected MiniGrid symbolic images of shape (7, 7, 3) or (B, 7, 7, 3), got shape {shape}{hint}"
             )
-        if tensor.dtype.is_floating_point or tensor.dtype.is_complex or tensor.dtype == torch.bool:
+        if array.dtype.kind not in "ui":
             raise ObservationError(
-                f"expected integer object/colour/state codes (uint8), got dtype {tensor.dtype}"
+                f"expected integer object/colour/state codes (uint8), got dtype {array.dtype}"
             )
-        single = tensor.ndim == 3
+        single = array.ndim == 3
         if single:
-            tensor = tensor.unsqueeze(0)
-        if tensor.numel():
-            self._check_codes(tensor)
-        return tensor, single
+            array = array[None]
+        if array.size:
+            self._check_codes(array)
+        return torch.from_numpy(np.ascontiguousarray(array)), single
 
-    def _check_codes(self, tensor: Tensor) -> None:
+    def _check_codes(self, array: np.ndarray) -> None:
         limits = (codes.NUM_OBJECTS, codes.NUM_COLORS, codes.NUM_STATES)
         checked = 1 if self.channels == "object" else 3
         for channel in range(checked):
-            values = tensor[..., channel]
-            if tensor.dtype == torch.uint8:  # the usual case: one reduction, no sign to check
-                low, high = 0, int(values.max())
-            else:
-                low, high = (int(v) for v in torch.aminmax(values))
+            values = array[..., channel]
+            low = 0 if array.dtype == np.uint8 else int(values.min())
+            high = int(values.max())
             if low < 0 or high >= limits[channel]:
                 name = ("object", "colour", "state")[channel]
                 raise ObservationError(
@@ -159,9 +167,12 @@ class MiniGridEncoder(Encoder):
                 )
 
     def encode(self, batch: Tensor) -> Tensor:
-        # One scatter into zeros at index cell * block + code (+ the colour and state
-        # offsets with channels="all"); this runs on every environment step.
+        # A one scattered into zeros at index cell * block + code (+ the colour and state
+        # offsets with channels="all"). This runs on every environment step: up to
+        # _NUMPY_BATCH views, numpy does it with less per-call cost than torch.
         size = batch.shape[0]
+        if size <= _NUMPY_BATCH and batch.device.type == "cpu":
+            return self._encode_numpy(batch.numpy())
         cells = codes.VIEW_SIZE * codes.VIEW_SIZE
         if self.channels == "all":
             index = batch.reshape(size, cells * codes.CHANNELS).long().add_(self._offsets)
@@ -171,6 +182,18 @@ class MiniGridEncoder(Encoder):
         if self.binary:
             return features.scatter_(1, index, 1.0)
         return features.scatter_(1, index, self._slot_weights.expand(size, -1))
+
+    def _encode_numpy(self, batch: np.ndarray) -> Tensor:
+        size = batch.shape[0]
+        cells = codes.VIEW_SIZE * codes.VIEW_SIZE
+        if self.channels == "all":
+            index = batch.reshape(size, cells * codes.CHANNELS) + self._offsets_numpy
+        else:
+            index = batch.reshape(size, cells, codes.CHANNELS)[:, :, 0] + self._offsets_numpy
+        index += np.arange(0, size * self.feature_dim, self.feature_dim).reshape(size, 1)
+        features = np.zeros(size * self.feature_dim, dtype=np.float32)
+        features[index.ravel()] = 1.0 if self.binary else np.tile(self._slot_weights_numpy, size)
+        return torch.from_numpy(features.reshape(size, self.feature_dim))
 
     def cell_view(self, features: Tensor) -> Tensor:
         """Features reshaped to (B, 7, 7, block), indexed [x, y] like the image."""

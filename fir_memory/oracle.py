@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import torch
 from torch import Tensor
 
 from fir_memory import minigrid_codes as codes
@@ -31,8 +32,13 @@ class OracleMemory(FearMemory[OracleConfig]):
     config_class = OracleConfig
     requires_fit = False
 
-    def score(self, features: Tensor) -> Tensor:
+    def build(self, feature_dim: int) -> None:
         assert isinstance(self.encoder, MiniGridEncoder)
-        front = self.encoder.cell_view(features)[:, codes.FRONT_CELL[0], codes.FRONT_CELL[1]]
-        hazards = list(codes.HAZARD_OBJECTS.values())
-        return (front[:, hazards] > 0).any(dim=1).float()
+        cell = codes.FRONT_CELL[0] * codes.VIEW_SIZE + codes.FRONT_CELL[1]
+        # The features that say "lava in front" and "ball in front".
+        self._front_hazards = torch.tensor(
+            [cell * self.encoder.block + obj for obj in codes.HAZARD_OBJECTS.values()]
+        )
+
+    def score(self, features: Tensor) -> Tensor:
+        return (features.index_select(1, self._front_hazards).amax(dim=1) > 0).float()

@@ -114,3 +114,16 @@ def test_vector_encoder_refuses_nan_and_names_the_row():
     batch[2, 1] = np.inf
     with pytest.raises(ObservationError, match="NaN or infinite"):
         VectorEncoder().batch(batch)
+
+
+@pytest.mark.parametrize("channels", ["object", "all"])
+@pytest.mark.parametrize("focus", [None, 1.5])
+def test_small_and_large_batches_encode_alike(channels, focus):
+    rng = np.random.default_rng(3)
+    views = rng.integers(0, 3, size=(1500, 7, 7, 3)).astype(np.uint8)
+    views[..., 0] = rng.integers(0, 11, size=(1500, 7, 7))
+    encoder = MiniGridEncoder(focus_sigma=focus, channels=channels)
+    large = encoder.encode(encoder.batch(views)[0])  # above the numpy threshold: torch
+    small = torch.cat([encoder.encode(encoder.batch(views[i : i + 500])[0]) for i in range(0, 1500, 500)])
+    assert torch.equal(large, small)
+    assert large.dtype == small.dtype == torch.float32
