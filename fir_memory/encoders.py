@@ -140,7 +140,8 @@ class MiniGridEncoder(Encoder):
             elif array.ndim in (3, 4) and shape[-1] == 3 and shape[-2] > 7:
                 hint = " (it looks like RGB pixels: use MiniGrid's symbolic 'image', not a render)"
             raise ObservationError(
-                f"expected MiniGrid symbolic images of shape (7, 7, 3) or (B, 7, 7, 3), got shape {shape}{hint}"
+                "expected MiniGrid symbolic images of shape (7, 7, 3) or (B, 7, 7, 3), "
+                f"got shape {shape}{hint}"
             )
         if array.dtype.kind not in "ui":
             raise ObservationError(

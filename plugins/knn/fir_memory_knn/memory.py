@@ -34,7 +34,7 @@ from fir_memory.config import require
 from fir_memory.memory import Examples
 from fir_memory_knn.search import BinaryIndex, DenseIndex, unpack_bits
 
-SMALL = 2048
+SMALL = 8192
 """Bit-packed memories up to this size keep a float copy of their rows for small batches."""
 SMALL_WORK = 1 << 18
 """Batches with queries x stored rows up to this are searched through the float copy."""
