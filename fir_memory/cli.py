@@ -10,17 +10,9 @@ from collections.abc import Sequence
 from fir_memory import metrics
 from fir_memory.checkpoint import load
 from fir_memory.errors import FirMemoryError
-from fir_memory.phobia import PhobiaDataset, collect, collect_with_heldout, labelled
+from fir_memory.phobia import TRANSFER_ENVS, PhobiaDataset, collect, collect_with_heldout, labelled
 from fir_memory.registry import backend_class, create, list_backends
 from fir_memory.specs import parse_spec, split_specs
-
-TRANSFER_ENVS = (
-    "MiniGrid-LavaGapS7-v0",
-    "MiniGrid-Dynamic-Obstacles-6x6-v0",
-    "MiniGrid-LavaCrossingS9N1-v0",
-    "MiniGrid-DistShift1-v0",
-)
-"""The four environments where fear learnt in Empty rooms is tested."""
 
 
 def format_table(headers: Sequence[str], rows: Sequence[Sequence[object]]) -> str:

@@ -19,8 +19,6 @@ from fir_memory import minigrid_codes as codes
 from fir_memory.config import MemoryConfig
 from fir_memory.errors import ObservationError
 
-ArrayLike = np.ndarray | Tensor
-
 _NUMPY_BATCH = 1024
 """Batches up to this size are one-hot encoded in numpy, larger ones in torch."""
 

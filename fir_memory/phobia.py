@@ -24,6 +24,14 @@ from fir_memory.errors import DataError
 AVOID = 1
 OTHER = 0
 
+TRANSFER_ENVS = (
+    "MiniGrid-LavaGapS7-v0",
+    "MiniGrid-Dynamic-Obstacles-6x6-v0",
+    "MiniGrid-LavaCrossingS9N1-v0",
+    "MiniGrid-DistShift1-v0",
+)
+"""The four environments where fear learnt in Empty rooms is tested."""
+
 _LEFT, _RIGHT, _FORWARD = 0, 1, 2
 
 

@@ -14,14 +14,9 @@ from dataclasses import dataclass
 from typing import Any
 
 from fir_memory.errors import ConfigError
+from fir_memory.phobia import TRANSFER_ENVS
 
-TRANSFER_ENVS = (
-    "MiniGrid-LavaGapS7-v0",
-    "MiniGrid-Dynamic-Obstacles-6x6-v0",
-    "MiniGrid-LavaCrossingS9N1-v0",
-    "MiniGrid-DistShift1-v0",
-)
-"""The four environments where fear learnt in Empty rooms is tested."""
+__all__ = ["PRESETS", "TRANSFER_ENVS", "EvalConfig", "Preset"]
 
 
 @dataclass(frozen=True)

@@ -100,7 +100,8 @@ class BinaryIndex:
     """Bit-packed 0/1 rows ranked by Hamming distance (the squared Euclidean distance of 0/1 vectors).
 
     Args:
-        features: stored 0/1 rows (N, F).
+        packed: the rows, bit-packed by :func:`pack_bits`, (N, ceil(F / 8)) uint8.
+        popcounts: the number of ones of each row, (N,) int32.
     """
 
     def __init__(self, packed: Tensor, popcounts: Tensor) -> None:
