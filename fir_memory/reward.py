@@ -61,7 +61,10 @@ class FearShaping:
 
     def gate(self, fear: np.ndarray | float) -> np.ndarray:
         """``g(f) = max(0, f - tau) / (1 - tau)``."""
-        return np.maximum(0.0, np.asarray(fear, dtype=np.float64) - self.tau) / (1.0 - self.tau)
+        fear = np.asarray(fear, dtype=np.float64)
+        if self.tau == 0:  # the default: fear in [0, 1] is its own gate
+            return fear
+        return np.maximum(0.0, fear - self.tau) / (1.0 - self.tau)
 
     def intrinsic(
         self, fear_before: np.ndarray | float, fear_after: np.ndarray | float, terminated: np.ndarray | bool
@@ -77,7 +80,7 @@ class FearShaping:
             The intrinsic rewards (<= 0), broadcast over the inputs.
         """
         cost = self.scale * self.gate(fear_after)
-        if self.mode == "barrier":
+        if self.mode == "barrier" and np.any(terminated):
             ending = self.scale * self.gate(fear_before) / (1.0 - self.gamma)
             cost = np.where(terminated, ending, cost)
         return -cost

@@ -75,13 +75,14 @@ class VecFearReward(VecEnvWrapper):
             batch = np.concatenate([next_images, images[ended]])
         fear = np.asarray(self.memory.fear(batch), dtype=np.float64)
         fear_next = fear[: self.num_envs]
-        truncated = np.array([bool(info.get("TimeLimit.truncated", False)) for info in infos])
-        terminated = np.asarray(dones, dtype=bool) & ~truncated
+        terminated = np.zeros(self.num_envs, dtype=bool)
+        for index in ended:
+            terminated[index] = not infos[index].get("TimeLimit.truncated", False)
         intrinsic = self.shaping.intrinsic(self._fear, fear_next, terminated)
         self._fear = fear_next.copy()
         self._fear[ended] = fear[self.num_envs :]
-        for index, info in enumerate(infos):
-            info["fear"] = float(fear_next[index])
-            info["intrinsic_reward"] = float(intrinsic[index])
-            info["extrinsic_reward"] = float(rewards[index])
+        for info, f, i, e in zip(
+            infos, fear_next.tolist(), intrinsic.tolist(), rewards.tolist(), strict=True
+        ):
+            info["fear"], info["intrinsic_reward"], info["extrinsic_reward"] = f, i, e
         return obs, (rewards + intrinsic).astype(np.float32), dones, infos
