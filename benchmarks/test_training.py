@@ -4,9 +4,11 @@ PPO runs with a learning rate of 0, so that both runs see exactly the same
 trajectories (the policy never changes) and the only difference between them is
 the cost of the fear reward, not what a differently rewarded agent happens to do.
 Every other part of PPO (rollouts, advantage estimates, four epochs of gradients)
-runs as usual. Runs alternate, and each condition's fastest run counts (on a
-fixed workload, noise only ever adds time). The share of the training time spent
-in the fear wrapper itself is timed inside the run too, as a check on the ratio.
+runs as usual. Runs alternate, a run with fear and one without making a pair,
+and the figure is the median over pairs of each pair's ratio, so that a slow
+spell of the machine slows both runs of a pair alike. The share of the training
+time spent in the fear wrapper itself is timed inside each run too: on this
+fixed workload, 1 minus that share is what the ratio would be on a quiet machine.
 """
 
 from __future__ import annotations
@@ -26,7 +28,7 @@ from fir_memory.reward import VecFearReward
 from .conftest import record
 
 STEPS = 8192
-ROUNDS = 5
+ROUNDS = 7
 ENV = "MiniGrid-LavaGapS7-v0"
 TARGETS = {"ntm": 0.90}
 DEFAULT_TARGET = 0.95
