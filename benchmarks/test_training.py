@@ -13,6 +13,7 @@ fixed workload, 1 minus that share is what the ratio would be on a quiet machine
 
 from __future__ import annotations
 
+import statistics
 import time
 
 import pytest
@@ -98,10 +99,12 @@ def test_training_overhead(name, phobia_pair):
             plain.append(run(None)[0])
     finally:
         torch.set_num_threads(threads)
-    ratio = max(with_fear) / max(plain)
+    ratio = statistics.median(f / p for f, p in zip(with_fear, plain, strict=True))
+    share = statistics.median(shares)
     target = TARGETS.get(name, DEFAULT_TARGET)
     note = (
-        f"{max(with_fear):.0f} vs {max(plain):.0f} steps/s; {min(shares):.1%} of the time in the fear wrapper"
+        f"median {statistics.median(with_fear):.0f} vs {statistics.median(plain):.0f} steps/s; "
+        f"{share:.1%} of the time in the fear wrapper (1 - share = {1 - share:.3f})"
     )
     record("training: PPO steps/s with VecFearReward / plain PPO (8 envs)", name, ratio, f">= {target:g}",
            ratio >= target, note)  # fmt: skip
