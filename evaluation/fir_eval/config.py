@@ -150,8 +150,8 @@ PRESETS: dict[str, Preset] = {
     "standard": Preset("standard", EvalConfig(total_steps=100_000), 10, "100,000 steps, 10 seeds"),
     "quick": Preset(
         "quick",
-        EvalConfig(total_steps=8_000, eval_episodes=10, transfer_samples=400, heldout_per_class=128),
+        EvalConfig(total_steps=20_000, eval_episodes=10, transfer_samples=400, heldout_per_class=128),
         1,
-        "every backend on all four environments, 1 seed, 8,000 steps: the demo",
+        "every backend on all four environments, 1 seed, 20,000 steps: the demo (minutes on 2 cores)",
     ),
 }

@@ -77,6 +77,8 @@ def summarise(rows: Sequence[Row], metrics: Sequence[str] = tuple(REPORTED)) -> 
                 )
             pooled = np.concatenate(per_env) if per_env else np.array([])
             low, high = stratified_bootstrap_ci(per_env)
+            if all(np.sum(~np.isnan(values)) < 2 for values in per_env):
+                low, high = math.nan, math.nan  # one seed per environment: nothing to resample
             summaries.append(
                 Summary(condition, AGGREGATE, metric, iqm(pooled), low, high, int(np.sum(~np.isnan(pooled))))
             )
@@ -135,7 +137,7 @@ def _interval(summary: Summary, decimals: int) -> str:
     if math.isnan(summary.iqm):
         return "n/a"
     text = f"{summary.iqm:.{decimals}f}"
-    if summary.seeds > 1:
+    if summary.seeds > 1 and not math.isnan(summary.low):
         text += f" [{summary.low:.{decimals}f}, {summary.high:.{decimals}f}]"
     return text
 

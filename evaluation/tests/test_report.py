@@ -3,6 +3,7 @@
 import csv
 
 import matplotlib.pyplot as plt
+import numpy as np
 import pytest
 
 from fir_eval.config import EvalConfig
@@ -90,3 +91,12 @@ def test_plots_are_written(tmp_path):
         image = plt.imread(path)
         assert image.shape[0] > 200 and image.shape[1] > 300
         assert image[..., :3].std() > 0.05  # not a blank canvas
+
+
+def test_one_seed_per_environment_gives_no_interval():
+    rows = [row for row in make_rows() if row.seed == 0]
+    summaries = {(s.condition, s.env, s.metric): s for s in summarise(rows)}
+    aggregate = summaries[("none", "aggregate", "train_contacts")]
+    assert aggregate.iqm == pytest.approx(iqm([100, 200]))
+    assert np.isnan(aggregate.low) and np.isnan(aggregate.high)
+    assert "| none | 100 | 200 | 150 |" in markdown_report(rows, title="one seed")
