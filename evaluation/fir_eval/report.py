@@ -164,8 +164,13 @@ def markdown_report(rows: Sequence[Row], *, title: str) -> str:
         f"{len(rows)} cells: {_count(len(conditions), 'condition')} x {_count(len(envs), 'environment')} x "
         f"{_count(len(seeds), 'seed')} "
         f"({', '.join(map(str, seeds))}); {config['total_steps']:,} PPO steps per cell, fear scale "
-        f"{config['fear_scale']} in {config['fear_mode']} mode. Each entry is the interquartile mean over "
-        "seeds with its 95% stratified bootstrap confidence interval.",
+        f"{config['fear_scale']} in {config['fear_mode']} mode. "
+        + (
+            "Each entry is the interquartile mean over seeds with its 95% stratified bootstrap confidence "
+            "interval."
+            if len(seeds) > 1
+            else "One seed: each entry is that seed's value (the aggregate pools the environments)."
+        ),
     ]
     for metric, (heading, decimals) in REPORTED.items():
         body = [
