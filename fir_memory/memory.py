@@ -1,10 +1,13 @@
 """The FearMemory interface that every backend implements.
 
-A backend is a small subclass that fills in three methods:
+A backend is a small subclass that fills in a few methods:
 
 - :meth:`FearMemory.build` creates its parameters and buffers for features of a
   given width (called again by every ``fit``, so that fitting starts afresh);
-- :meth:`FearMemory.fit_features` learns or stores the encoded examples;
+- :meth:`FearMemory.write_features` stores encoded examples as the memory's
+  contents (all that ``fit`` does for a memory that learns nothing);
+- :meth:`FearMemory.fit_features` learns from the examples and then writes them,
+  for memories that train;
 - :meth:`FearMemory.score` maps a batch of features to fear in [0, 1].
 
 Everything else (input validation, encoding, seeding, timing, metrics,
@@ -139,14 +142,16 @@ class FearMemory(nn.Module, ABC, Generic[ConfigT]):
 
         Returns:
             The training history (or None); ``self.fit_details`` may be set for the report.
+            By default the examples are written with :meth:`write_features` (memories that
+            only store) or nothing happens (memories that need no examples).
         """
         if self.requires_fit:
-            raise NotImplementedError(f"{type(self).__name__} does not implement fit_features")
+            self.write_features(train)
         return None
 
     def write_features(self, examples: Examples) -> None:
         """Make ``examples`` the memory's contents, keeping whatever was learned (see :meth:`write`)."""
-        raise NotImplementedError(f"{type(self).__name__} cannot write examples without fitting")
+        raise NotImplementedError(f"{type(self).__name__} does not store examples (it has no write_features)")
 
     @abstractmethod
     def score(self, features: Tensor) -> Tensor:

@@ -133,5 +133,5 @@ def test_write_stores_examples_without_fitting():
 
 
 def test_a_backend_without_write_says_so(phobia_pair):
-    with pytest.raises(NotImplementedError, match="cannot write examples"):
+    with pytest.raises(NotImplementedError, match="does not store examples"):
         fir_memory.create("oracle").write(phobia_pair[0])
