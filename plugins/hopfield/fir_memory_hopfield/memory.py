@@ -228,19 +228,11 @@ class HopfieldMemory(FearMemory[HopfieldConfig]):
         query = features
         if self.query_projection is not None:
             query = nn.functional.linear(query, self.query_projection.weight)
-        norm = None
-        if self.config.normalize:
-            norm = torch.linalg.vector_norm(query, dim=1, keepdim=True).clamp_min_(_NORM_EPS)
+        if self.config.normalize:  # normalise the (B, D) queries, not the (B, N) logits
+            query = query / torch.linalg.vector_norm(query, dim=1, keepdim=True).clamp_min_(_NORM_EPS)
         if self.config.update_steps:
-            if norm is not None:
-                query = query / norm
-                norm = None
             inverse_beta = 1.0 / float(self._beta())
             for _ in range(self.config.update_steps):
                 association = torch.softmax(torch.addmm(self.bias, query, self.keys_t), dim=1)
                 query = (association @ self.keys_t.T).mul_(inverse_beta)
-        if norm is None:
-            logits = torch.addmm(self.bias, query, self.keys_t)
-        else:
-            logits = torch.addcdiv(self.bias, query @ self.keys_t, norm)
-        return torch.softmax(logits, dim=1) @ self.avoid
+        return torch.softmax(torch.addmm(self.bias, query, self.keys_t), dim=1) @ self.avoid
