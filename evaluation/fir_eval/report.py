@@ -217,9 +217,17 @@ def markdown_report(rows: Sequence[Row], *, title: str) -> str:
             _markdown_table(["condition"] + [short_env(col) for col in columns], body),
         ]
     parts += ["", "## Other figures (all environments)", "", _other_figures(rows, conditions)]
-    versions = rows[-1].versions
-    parts += ["", "Versions: " + ", ".join(f"{name} {value}" for name, value in sorted(versions.items())), ""]
+    parts += ["", "Versions: " + _versions_line(rows), ""]
     return "\n".join(parts)
+
+
+def _versions_line(rows: Sequence[Row]) -> str:
+    """Every package version recorded by any cell; a package seen at two versions lists both."""
+    seen: dict[str, set[str]] = {}
+    for row in rows:
+        for name, value in row.versions.items():
+            seen.setdefault(name, set()).add(str(value))
+    return ", ".join(f"{name} {' / '.join(sorted(values))}" for name, values in sorted(seen.items()))
 
 
 def _other_figures(rows: Sequence[Row], conditions: Sequence[str]) -> str:

@@ -1,6 +1,7 @@
 """Reports and plots from fixed synthetic rows."""
 
 import csv
+import dataclasses
 
 import matplotlib.pyplot as plt
 import numpy as np
@@ -100,3 +101,11 @@ def test_one_seed_per_environment_gives_no_interval():
     assert aggregate.iqm == pytest.approx(iqm([100, 200]))
     assert np.isnan(aggregate.low) and np.isnan(aggregate.high)
     assert "| none | 100 | 200 | 150 |" in markdown_report(rows, title="one seed")
+
+
+def test_versions_line_lists_every_package_any_cell_used():
+    rows = make_rows()
+    rows[0] = dataclasses.replace(rows[0], versions={"fir-memory": "0.1.0", "fir-memory-knn": "0.1.0"})
+    rows[1] = dataclasses.replace(rows[1], versions={"fir-memory": "0.2.0", "fir-memory-ntm": "0.1.0"})
+    versions = markdown_report(rows, title="t").splitlines()[-1]
+    assert versions == "Versions: fir-memory 0.1.0 / 0.2.0, fir-memory-knn 0.1.0, fir-memory-ntm 0.1.0"
