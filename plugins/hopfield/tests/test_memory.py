@@ -107,6 +107,15 @@ def test_balanced_fear_compares_the_mean_kernel_mass_of_each_class():
 # -- scoring --------------------------------------------------------------------------------
 
 
+def fitted(config: dict, phobia, trained):
+    """The shared trained memory for an empty config, else a fresh one fitted with it."""
+    if not config:
+        return trained[0]
+    memory = create("hopfield", **config)
+    memory.fit(phobia[0], seed=0, heldout=phobia[1])
+    return memory
+
+
 @pytest.mark.parametrize(
     "config",
     [
@@ -120,12 +129,8 @@ def test_balanced_fear_compares_the_mean_kernel_mass_of_each_class():
     ids=["trained", "static", "unnormalised", "update-steps", "separate", "unbalanced"],
 )
 def test_score_is_the_retrieval_of_the_stored_patterns(phobia, trained, config):
-    train, heldout = phobia
-    if config:
-        memory = create("hopfield", **config)
-        memory.fit(train, seed=0, heldout=heldout)
-    else:
-        memory = trained[0]
+    heldout = phobia[1]
+    memory = fitted(config, phobia, trained)
     batch, _ = memory.encoder.batch(heldout.obs[:40])
     features = memory.encoder.encode(batch)
     with torch.no_grad():
@@ -206,12 +211,8 @@ def test_fit_leaves_the_global_rng_alone(phobia):
     ids=["trained", "static-focus", "separate-update"],
 )
 def test_saved_and_loaded_memory_gives_identical_fear(tmp_path, phobia, trained, config):
-    train, heldout = phobia
-    if config:
-        memory = create("hopfield", **config)
-        memory.fit(train, seed=0, heldout=heldout)
-    else:
-        memory = trained[0]
+    heldout = phobia[1]
+    memory = fitted(config, phobia, trained)
     path = tmp_path / "hopfield.safetensors"
     memory.save(path)
     loaded = fir_memory.load(path)
