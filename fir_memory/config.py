@@ -3,8 +3,10 @@
 A backend's settings are one dataclass deriving from :class:`MemoryConfig`, with
 a one-line docstring under each field. Constructing it checks every field
 against its type hint (``int``, ``float``, ``bool``, ``str``, ``Literal[...]``
-and ``X | None``) and then calls :meth:`MemoryConfig.validate` for ranges; a
-bad value raises :class:`~fir_memory.errors.ConfigError` naming the field.
+and ``X | None``, where the words "none" and "null" written in a backend spec
+mean None unless the field's other options take them) and then calls
+:meth:`MemoryConfig.validate` for ranges; a bad value raises
+:class:`~fir_memory.errors.ConfigError` naming the field.
 """
 
 from __future__ import annotations
@@ -105,6 +107,8 @@ def _conform(value: Any, hint: Any) -> tuple[bool, Any]:
     if origin is Literal:
         return value in typing.get_args(hint), value
     if hint is type(None):
+        if isinstance(value, str) and value.lower() in _NONE_WORDS:
+            return True, None
         return value is None, value
     if hint is bool:
         return isinstance(value, bool), value
@@ -130,4 +134,5 @@ def _describe(hint: Any) -> str:
     return _NAMES.get(hint, f"a {getattr(hint, '__name__', hint)}")
 
 
+_NONE_WORDS = ("none", "null")
 _NAMES = {int: "an integer", float: "a number", bool: "true or false", str: "a string"}

@@ -1,9 +1,12 @@
 """Backend specs: a backend name with config overrides, written ``name[field=value,...]``.
 
 ``knn`` is the kNN backend with its defaults; ``knn[focus_sigma=1.0,k=3]`` the same
-with two fields set. Values are read as ``None``/``null``, ``true``/``false``, an
-integer, a float, or else a string (quotes optional). The spec string is also
-the label of that condition in every table.
+with two fields set. Values are read as ``true``/``false``, an integer, a float,
+or else a string (quotes optional). ``None`` is not decided here: the words
+``none``, ``None`` and ``null`` stay text, and a config field that may be None
+reads them as None unless the word is one of its own choices (Hopfield's
+``projection=none`` is the string). The spec string is also the label of that
+condition in every table.
 """
 
 from __future__ import annotations
@@ -84,8 +87,6 @@ def split_specs(text: str) -> list[BackendSpec]:
 def parse_value(raw: str) -> Any:
     """Read one config value from text."""
     lowered = raw.lower()
-    if lowered in ("none", "null"):
-        return None
     if lowered in ("true", "false"):
         return lowered == "true"
     for kind in (int, float):
