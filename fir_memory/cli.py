@@ -94,7 +94,7 @@ def _cmd_fit(args: argparse.Namespace) -> int:
 
 def _cmd_score(args: argparse.Namespace) -> int:
     memory = load(args.checkpoint)
-    data = labelled(args.env, args.n, seed=args.seed)
+    data = labelled(args.env, args.n, seed=args.seed, hazards=tuple(args.hazards.split(",")))
     fear = memory.fear_of(data.obs)
     predicted = fear >= args.threshold
     rows = [
@@ -162,7 +162,9 @@ def build_parser() -> argparse.ArgumentParser:
     collecting.add_argument("output", help="destination .npz file")
     collecting.add_argument("--shots", type=int, default=64, help="examples per class (default 64)")
     collecting.add_argument(
-        "--hazards", default="lava,ball", help="comma-separated hazards (default lava,ball)"
+        "--hazards",
+        default="lava,ball",
+        help="comma-separated hazards from lava, ball, wall (default lava,ball)",
     )
     collecting.add_argument(
         "--sizes", default="5,6,8", help="comma-separated Empty room sizes (default 5,6,8)"
@@ -199,6 +201,11 @@ def build_parser() -> argparse.ArgumentParser:
         "--n", type=int, default=1000, help="labelled observations, half of each class (default 1000)"
     )
     scoring.add_argument("--seed", type=int, default=0, help="seed of the observations (default 0)")
+    scoring.add_argument(
+        "--hazards",
+        default="lava,ball",
+        help="comma-separated hazards labelled avoid, from lava, ball, wall (default lava,ball)",
+    )
     scoring.add_argument(
         "--threshold", type=float, default=0.5, help="fear at or above it predicts avoid (default 0.5)"
     )

@@ -1,4 +1,4 @@
-"""Which hazard, if any, the agent ran into on each step."""
+"""Which hazards end episodes in each environment, and which one the agent ran into."""
 
 from __future__ import annotations
 
@@ -6,8 +6,48 @@ from typing import Any, SupportsFloat
 
 import gymnasium as gym
 
+from fir_memory import minigrid_codes as codes
+
 HAZARD_KINDS = ("lava", "ball", "wall")
 """The kinds of contact ``info["hazard"]`` reports."""
+
+FAILURE_HAZARDS: dict[str, tuple[str, ...]] = {
+    "LavaGap": ("lava",),
+    "LavaCrossing": ("lava",),
+    "DistShift": ("lava",),
+    "Dynamic-Obstacles": ("ball", "wall"),
+}
+"""Per MiniGrid environment family, the hazard kinds whose contact ends an episode badly.
+
+Keys are the start of the id after ``"MiniGrid-"``. Checked against minigrid 3.x:
+
+- LavaGap (``LavaGapEnv``), LavaCrossing (``CrossingEnv`` with lava) and DistShift:
+  stepping into lava ends the episode with reward 0 (``MiniGridEnv.step``); walls
+  are harmless (walking into one does nothing).
+- Dynamic-Obstacles: stepping forward when the cell in front holds anything but
+  the goal, a ball or a wall, ends the episode with reward -1.
+
+Any other family gets :data:`fir_memory.minigrid_codes.DEFAULT_HAZARDS`.
+"""
+
+
+def failure_hazards(env_id: str) -> tuple[str, ...]:
+    """The hazard kinds whose contact ends an episode of ``env_id`` badly.
+
+    Args:
+        env_id: a MiniGrid environment id, e.g. "MiniGrid-Dynamic-Obstacles-6x6-v0"
+            (the "MiniGrid-" prefix is optional).
+
+    Returns:
+        Names from "lava", "ball", "wall", ready for ``collect``, ``labelled`` and the
+        oracle's ``hazards``; the default ("lava", "ball") for an unlisted family.
+    """
+    name = env_id.removeprefix("MiniGrid-")
+    for family, kinds in FAILURE_HAZARDS.items():
+        if name.startswith(family):
+            return kinds
+    return codes.DEFAULT_HAZARDS
+
 
 _FORWARD = 2
 

@@ -1,7 +1,10 @@
 """The oracle: fear exactly when a hazard is in front, read off the observation.
 
 It needs no examples and is the best any memory could do, so evaluations use it as
-the upper reference beside plain PPO (no fear at all).
+the upper reference beside plain PPO (no fear at all). Which objects count as
+hazards is its config field ``hazards``: lava and balls by default, or any
+selection of lava, ball and wall, e.g. ``oracle[hazards=ball+wall]`` for
+Dynamic-Obstacles, where walking into a wall ends the episode too.
 """
 
 from __future__ import annotations
@@ -19,15 +22,40 @@ from fir_memory.memory import FearMemory
 
 @dataclass
 class OracleConfig(MemoryConfig):
-    """The oracle reads MiniGrid images; focus and channels do not change its answer."""
+    """The oracle reads MiniGrid images; focus and channels do not change its answer.
+
+    ``hazards`` is stored as one ``+``-separated string ("lava+ball+wall"), so that it
+    reads the same in a backend spec, a saved config (JSON) and a table label; a
+    list or tuple of names given in Python is joined into that form.
+    """
+
+    hazards: str = "+".join(codes.DEFAULT_HAZARDS)
+    """Object kinds feared in front, "+"-separated from lava, ball, wall (default "lava+ball")."""
+
+    def __post_init__(self) -> None:
+        if isinstance(self.hazards, (list, tuple)) and all(isinstance(n, str) for n in self.hazards):
+            self.hazards = "+".join(self.hazards)
+        super().__post_init__()
 
     def validate(self) -> None:
         super().validate()
         require(self, "encoder", self.encoder == "minigrid", '"minigrid" (the oracle reads MiniGrid codes)')
+        try:
+            names = codes.hazard_names(self.hazards)
+        except ValueError:
+            names = ()
+        known = ", ".join(codes.KNOWN_HAZARDS)
+        require(self, "hazards", bool(names), f'"+"-separated names from {known} (e.g. "ball+wall")')
+        self.hazards = "+".join(names)
+
+    @property
+    def hazard_kinds(self) -> tuple[str, ...]:
+        """The feared kinds as a tuple of names, e.g. ("lava", "ball")."""
+        return codes.hazard_names(self.hazards)
 
 
 class OracleMemory(FearMemory[OracleConfig]):
-    """Fear 1.0 when the cell in front holds lava or a ball, else 0.0."""
+    """Fear 1.0 when the cell in front holds one of the configured hazards, else 0.0."""
 
     config_class = OracleConfig
     requires_fit = False
@@ -35,9 +63,9 @@ class OracleMemory(FearMemory[OracleConfig]):
     def build(self, feature_dim: int) -> None:
         assert isinstance(self.encoder, MiniGridEncoder)
         cell = codes.FRONT_CELL[0] * codes.VIEW_SIZE + codes.FRONT_CELL[1]
-        # The features that say "lava in front" and "ball in front".
+        # The features that say "<hazard> in front", one per configured kind.
         self._front_hazards = torch.tensor(
-            [cell * self.encoder.block + obj for obj in codes.HAZARD_OBJECTS.values()]
+            [cell * self.encoder.block + obj for obj in codes.hazard_codes(self.config.hazards)]
         )
 
     def score(self, features: Tensor) -> Tensor:

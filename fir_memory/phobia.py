@@ -5,6 +5,12 @@ Empty rooms with lava and balls placed into them and an agent walking about.
 :func:`labelled` gathers observations of any MiniGrid environment with the same
 labels, to measure how well a memory's judgement transfers. Both label an
 observation ``avoid`` exactly when a hazard is in the cell in front of the agent.
+
+The hazards are lava and balls unless others are asked for: ``hazards=("ball",
+"wall")`` also labels views facing a wall ``avoid``, as Dynamic-Obstacles needs
+(walking into a wall ends an episode there; see
+:data:`fir_memory.hazards.FAILURE_HAZARDS`). In Empty rooms the walls are the
+room's border, which a random walk faces often, so nothing is placed for them.
 """
 
 from __future__ import annotations
@@ -127,7 +133,7 @@ class PhobiaDataset:
 def collect(
     shots_per_class: int,
     *,
-    hazards: Sequence[str] = ("lava", "ball"),
+    hazards: str | Sequence[str] = codes.DEFAULT_HAZARDS,
     sizes: Sequence[int] = (5, 6, 8),
     seed: int = 0,
     per_episode: int = 4,
@@ -140,9 +146,16 @@ def collect(
     observations of each class are drawn from each walk, until both classes hold
     ``shots_per_class`` examples.
 
+    "wall" is a hazard without placing anything: the room's border is its walls, and
+    a view is avoid when it faces one. Walls are faced far more often than placed
+    hazards, so when "wall" is asked for beside other kinds it gets an equal share of
+    the avoid class (``round(shots_per_class / len(hazards))`` examples, at least one)
+    and the placed kinds share the rest; otherwise lava and balls would be rare.
+
     Args:
         shots_per_class: examples of each class.
-        hazards: names of the hazards to place ("lava", "ball").
+        hazards: kinds of hazard, from "lava", "ball" and "wall" (a sequence, or one
+            ``+``-separated string); lava and balls are placed into the rooms.
         sizes: Empty room sizes (outer side, walls included) to choose from.
         seed: makes the data deterministic.
         per_episode: at most this many examples of each class from one room.
@@ -155,16 +168,17 @@ def collect(
 
     if shots_per_class < 1:
         raise DataError(f"shots_per_class must be at least 1, got {shots_per_class!r}")
-    unknown = [name for name in hazards if name not in codes.HAZARD_OBJECTS]
-    if unknown or not hazards:
-        raise DataError(
-            f"hazards must be a non-empty selection of {sorted(codes.HAZARD_OBJECTS)}, got {list(hazards)}"
-        )
+    hazards = _hazard_names(hazards)
     if not sizes or any(int(size) < 4 for size in sizes):
         raise DataError(f"sizes must be room sizes of at least 4, got {list(sizes)}")
     rng = np.random.default_rng(seed)
     rooms = {int(size): EmptyEnv(size=int(size), agent_start_pos=None) for size in sizes}
     wanted = {OTHER: shots_per_class, AVOID: shots_per_class}
+    classify = _classifier(hazards)
+    if "wall" in hazards and len(hazards) > 1:
+        walls = max(1, round(shots_per_class / len(hazards)))
+        wanted = {OTHER: shots_per_class, AVOID: shots_per_class - walls, _AVOID_WALL: walls}
+        classify = _classifier(hazards, walls_apart=True)
 
     def episodes() -> Iterator[list[np.ndarray]]:
         while True:
@@ -174,7 +188,9 @@ def collect(
             _place_hazards(env, hazards, count=int(rng.integers(1, size - 2)), rng=rng)
             yield list(_walk(env, env.gen_obs()["image"], rng, steps_per_episode))
 
-    obs, labels = _gather(episodes(), wanted, per_episode, rng, source="Empty rooms")
+    obs, labels = _gather(
+        episodes(), wanted, per_episode, rng, source="Empty rooms", classify=classify, hazards=hazards
+    )
     meta = {
         "source": "collect",
         "shots_per_class": shots_per_class,
@@ -218,8 +234,13 @@ def labelled(
     balanced: bool = True,
     per_episode: int = 4,
     steps_per_episode: int = 100,
+    hazards: str | Sequence[str] = codes.DEFAULT_HAZARDS,
 ) -> PhobiaDataset:
     """Observations of any MiniGrid environment, labelled like the phobia data.
+
+    The random walk never steps into anything it cannot enter or into lava, so it
+    never ends an episode on a hazard; the kinds of the avoid class keep the mix in
+    which the walk meets them.
 
     Args:
         env_id: a registered MiniGrid environment id, e.g. "MiniGrid-LavaGapS7-v0".
@@ -228,6 +249,8 @@ def labelled(
         balanced: half avoid and half other (default); False keeps the walk's own mix.
         per_episode: at most this many observations of each class from one episode.
         steps_per_episode: length of each random walk.
+        hazards: the kinds labelled avoid (default lava and ball); e.g. ``("ball",
+            "wall")`` for what ends an episode in Dynamic-Obstacles.
 
     Returns:
         A shuffled :class:`PhobiaDataset`.
@@ -236,6 +259,7 @@ def labelled(
 
     if n < 1:
         raise DataError(f"n must be at least 1, got {n!r}")
+    hazards = _hazard_names(hazards)
     rng = np.random.default_rng(seed)
     env = gym.make(env_id)
 
@@ -246,18 +270,59 @@ def labelled(
 
     if balanced:
         wanted = {AVOID: n // 2, OTHER: n - n // 2}
-        images, labels = _gather(episodes(), wanted, per_episode, rng, source=env_id)
+        images, labels = _gather(
+            episodes(),
+            wanted,
+            per_episode,
+            rng,
+            source=env_id,
+            classify=_classifier(hazards),
+            hazards=hazards,
+        )
     else:
-        images, labels = _gather_unbalanced(episodes(), n, 2 * per_episode, rng)
+        images, labels = _gather_unbalanced(episodes(), n, 2 * per_episode, rng, hazards)
     env.close()
-    meta = {"source": "labelled", "env_id": env_id, "n": n, "seed": seed, "balanced": balanced}
+    meta = {
+        "source": "labelled",
+        "env_id": env_id,
+        "n": n,
+        "seed": seed,
+        "balanced": balanced,
+        "hazards": list(hazards),
+    }
     return PhobiaDataset(images, labels, meta)
+
+
+_AVOID_WALL = 2
+"""Bucket of the avoid views that face a wall, when walls get their own share."""
+
+
+def _hazard_names(hazards: str | Sequence[str]) -> tuple[str, ...]:
+    try:
+        return codes.hazard_names(hazards)
+    except ValueError as error:
+        raise DataError(str(error)) from None
+
+
+def _classifier(hazards: Sequence[str], *, walls_apart: bool = False) -> Any:
+    """Maps a stack of images to buckets: OTHER, AVOID and (``walls_apart``) _AVOID_WALL."""
+
+    def classify(stack: np.ndarray) -> np.ndarray:
+        buckets = codes.oracle_labels(stack, hazards)
+        if walls_apart:
+            buckets[codes.front_objects(stack) == codes.WALL] = _AVOID_WALL
+        return buckets
+
+    return classify
 
 
 def _place_hazards(env: Any, hazards: Sequence[str], *, count: int, rng: np.random.Generator) -> None:
     from minigrid.core.world_object import Ball, Lava
 
     makers = {"lava": Lava, "ball": Ball}
+    hazards = [kind for kind in hazards if kind in makers]  # walls: the room's border
+    if not hazards:
+        return
     for _ in range(count):
         kind = hazards[int(rng.integers(len(hazards)))]
         try:
@@ -293,38 +358,55 @@ def _gather(
     rng: np.random.Generator,
     *,
     source: str,
+    classify: Any,
+    hazards: Sequence[str],
     max_episodes: int | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    kept: dict[int, list[np.ndarray]] = {OTHER: [], AVOID: []}
+    """Draw up to ``per_episode`` views of each bucket per episode until each holds ``wanted``.
+
+    ``classify`` maps a stack of images to buckets: OTHER, AVOID and possibly
+    _AVOID_WALL (avoid views facing a wall, kept to their own quota).
+    """
+    kept: dict[int, list[np.ndarray]] = {
+        bucket: [] for bucket in (OTHER, AVOID, _AVOID_WALL) if bucket in wanted
+    }
     limit = max_episodes or 50 * (sum(wanted.values()) + 10)
     for episode, images in enumerate(episodes):
-        if all(len(kept[cls]) >= wanted[cls] for cls in kept):
+        if all(len(kept[bucket]) >= wanted[bucket] for bucket in kept):
             break
         if episode >= limit:
+            avoid = sum(len(kept[bucket]) for bucket in kept if bucket != OTHER)
+            wanted_avoid = sum(wanted[bucket] for bucket in kept if bucket != OTHER)
             raise DataError(
-                f"{source} gave only {len(kept[AVOID])} avoid and {len(kept[OTHER])} other "
-                f"observations in {limit} episodes (wanted {wanted[AVOID]} and {wanted[OTHER]}): "
-                "does it contain lava or balls the agent can face?"
+                f"{source} gave only {avoid} avoid and {len(kept[OTHER])} other "
+                f"observations in {limit} episodes (wanted {wanted_avoid} and {wanted[OTHER]}): "
+                f"does it contain hazards ({', '.join(hazards)}) the agent can face?"
             )
         if not images:
             continue
         stack = np.stack(images)
-        labels = codes.oracle_labels(stack)
-        for cls in kept:
-            room = wanted[cls] - len(kept[cls])
-            members = np.flatnonzero(labels == cls)
+        buckets = classify(stack)
+        for bucket in kept:
+            room = wanted[bucket] - len(kept[bucket])
+            members = np.flatnonzero(buckets == bucket)
             if room <= 0 or not len(members):
                 continue
             chosen = rng.permutation(members)[: min(per_episode, room)]
-            kept[cls].extend(stack[chosen])
-    obs = np.stack(kept[OTHER] + kept[AVOID]).astype(np.uint8)
-    labels = np.array([OTHER] * len(kept[OTHER]) + [AVOID] * len(kept[AVOID]), dtype=np.int64)
+            kept[bucket].extend(stack[chosen])
+    obs = np.stack([view for bucket in kept for view in kept[bucket]]).astype(np.uint8)
+    labels = np.array(
+        [OTHER if bucket == OTHER else AVOID for bucket in kept for _ in kept[bucket]], dtype=np.int64
+    )
     order = rng.permutation(len(labels))
     return obs[order], labels[order]
 
 
 def _gather_unbalanced(
-    episodes: Iterator[list[np.ndarray]], n: int, per_episode: int, rng: np.random.Generator
+    episodes: Iterator[list[np.ndarray]],
+    n: int,
+    per_episode: int,
+    rng: np.random.Generator,
+    hazards: Sequence[str],
 ) -> tuple[np.ndarray, np.ndarray]:
     kept: list[np.ndarray] = []
     for images in episodes:
@@ -334,4 +416,4 @@ def _gather_unbalanced(
             chosen = rng.permutation(len(images))[: min(per_episode, n - len(kept))]
             kept.extend(np.stack(images)[chosen])
     obs = np.stack(kept).astype(np.uint8)
-    return obs, codes.oracle_labels(obs)
+    return obs, codes.oracle_labels(obs, hazards)
