@@ -87,7 +87,8 @@ def test_csv_files_hold_every_cell_and_summary(tmp_path):
 
 def test_plots_are_written(tmp_path):
     paths = plot_all(make_rows(), tmp_path)
-    assert [p.split("/")[-1] for p in paths] == ["learning_curves.png", "hazard_curves.png", "accuracy.png"]
+    names = [p.split("/")[-1] for p in paths]
+    assert names == ["learning_curves.png", "hazard_curves.png", "accuracy.png", "pareto.png"]
     for path in paths:
         image = plt.imread(path)
         assert image.shape[0] > 200 and image.shape[1] > 300

@@ -1,0 +1,71 @@
+"""The gap table's flags and the report's opening sentence, on hand-made rows."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import pytest
+
+from fir_eval.report import GAP_ORACLE_WORSE, GAP_TOO_SMALL, gap_flags, gap_rows, markdown_report
+
+from ._rows import make_row, rows_from
+
+GAP = "MiniGrid-LavaGapS7-v0"
+BALLS = "MiniGrid-Dynamic-Obstacles-6x6-v0"
+CROSS = "MiniGrid-LavaCrossingS9N1-v0"
+
+# Contacts per seed. GapS7: a clear gap (100 -> 20), knn halfway. Dynamic-Obstacles: the oracle has
+# more contacts than no fear. LavaCrossing: a gap of 5 on 100, under 10% of no fear's contacts.
+CONTACTS = {
+    ("none", GAP): [100, 100, 100], ("oracle", GAP): [20, 20, 20], ("knn", GAP): [60, 60, 60],
+    ("none", BALLS): [50, 50, 50], ("oracle", BALLS): [80, 80, 80], ("knn", BALLS): [90, 90, 90],
+    ("none", CROSS): [100, 100, 100], ("oracle", CROSS): [95, 95, 95], ("knn", CROSS): [10, 10, 10],
+}  # fmt: skip
+
+
+def rows():
+    return rows_from({key: {"train_contacts": values} for key, values in CONTACTS.items()})
+
+
+def test_environments_where_the_ratio_means_nothing_are_flagged():
+    assert gap_flags(rows()) == {GAP: None, BALLS: GAP_ORACLE_WORSE, CROSS: GAP_TOO_SMALL}
+    # A gap of exactly 10% of no fear's contacts is enough; none at all is not.
+    table = {**CONTACTS, ("oracle", CROSS): [90, 90, 90]}
+    assert gap_flags(rows_from({k: {"train_contacts": v} for k, v in table.items()}))[CROSS] is None
+    table = {**CONTACTS, ("oracle", CROSS): [100, 100, 100]}
+    assert gap_flags(rows_from({k: {"train_contacts": v} for k, v in table.items()}))[CROSS] == GAP_TOO_SMALL
+
+
+def test_flagged_environments_get_no_share_and_leave_the_aggregate():
+    gaps = gap_rows(rows())
+    assert gaps[("knn", GAP)][0] == pytest.approx((100 - 60) / (100 - 20))
+    assert all(math.isnan(v) for v in gaps[("knn", BALLS)] + gaps[("knn", CROSS)])
+    assert gaps[("knn", "aggregate")][0] == pytest.approx(0.5)  # GapS7 alone, not (0.5 + 1.33 + 18) / 3
+
+
+def test_gap_table_prints_the_reason_and_the_rule():
+    text = markdown_report(rows(), title="t")
+    section = text.split("## Share of the no-fear-to-oracle gap")[1].split("\n## ")[0]
+    assert (
+        "| knn | 0.50 [0.50, 0.50] | n/a (oracle worse than no fear) | n/a (gap too small) | 0.50 |"
+        in section
+    )
+    assert "under 10% of no fear's IQM" in section and "where it has more" in section
+    assert "1.33" not in section
+
+
+def test_opening_sentence_states_only_what_every_cell_shares():
+    text = markdown_report(rows(), title="t")
+    assert (
+        "20,000 PPO steps per cell; the fear reward is in barrier mode at scale 0.01 unless a condition's "
+        "label sets shaping of its own." in text
+    )
+    mixed = rows()
+    mixed[0] = dataclasses.replace(mixed[0], config={**mixed[0].config, "fear_scale": 0.05})
+    text = markdown_report(mixed, title="t")
+    assert "the fear reward's settings differ between cells" in text and "scale 0.01" not in text
+    bare = [make_row("none", GAP, 0, {"train_contacts": 3}, config={"total_steps": 500})]
+    opening = markdown_report(bare, title="t").splitlines()[2]
+    assert opening.startswith("1 cell: 1 condition x 1 environment x 1 seed (0); 500 PPO steps per cell. One")
+    assert "fear" not in opening
