@@ -1,36 +1,53 @@
-"""The fear reward: a memory's fear turned into a dense negative intrinsic reward.
+"""Fear as a reward: a memory's fear turned into a dense negative intrinsic reward.
 
 With the gate ``g(f) = max(0, f - tau) / (1 - tau)``:
 
 - ``mode="barrier"`` (default): a step that does not end the episode, or is only
   truncated by a time limit, gets ``-scale * g(fear(s'))``; a step that ends it
-  (terminated) gets ``-scale * g(fear(s)) / (1 - gamma)``. Ending an episode from
-  a feared state costs what staying there forever would, so dying is never the
-  cheap way out of fear. The fear of ``s`` is the one computed when ``s`` arrived,
-  so the barrier needs no extra memory call.
+  (terminated) gets ``-price * g(fear(s))``, the *price of death*. By default the
+  price is ``scale / (1 - gamma)``: ending an episode from a feared state costs
+  what staying there forever would, so dying is never the cheap way out of fear.
+  The fear of ``s`` is the one computed when ``s`` arrived, so the barrier needs
+  no extra memory call.
 - ``mode="penalty"``: ``-scale * g(fear(s'))`` on every step; the naive reading,
   kept for ablations (agents learn that dying ends the penalty).
 
-``scale / (1 - gamma)`` is the price of dying from a fully feared state: keep it
-near or below the goal reward (at most 1 in MiniGrid), or a memory that wrongly
-fears the approach to the goal will talk the agent out of reaching it.
+How to choose the price: it is what the agent believes a death from a fully
+feared state costs, against a goal worth ``max_reward`` (1 in MiniGrid, less
+the time it took). At or above the goal's worth, a memory that wrongly fears the
+approach to the goal talks the agent out of reaching it, and an agent that has
+not yet found the goal learns to sit out its episodes; so give ``death_price``
+explicitly, below the goal's worth (e.g. 0.1 to 0.5 of it), or declare
+``max_reward`` and be warned when the price exceeds it.
+
+A :class:`~fir_memory.schedule.FearSchedule` multiplies the whole fear reward by
+a weight that depends on the training step (phase in, anneal out).
 
 :class:`FearReward` wraps one gymnasium environment; :class:`VecFearReward` (in
 :mod:`fir_memory.vec_reward`, needs the ``sb3`` extra) wraps a stable-baselines3
-vector environment with one batched memory call per vector step.
+vector environment. Both read the fear a signal computed once per step (see
+:mod:`fir_memory.signal`).
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+import warnings
 from dataclasses import dataclass
 from typing import Any, Literal, SupportsFloat
 
 import gymnasium as gym
 import numpy as np
 
-from fir_memory.errors import ConfigError, NotFittedError
+from fir_memory.errors import ConfigError
 from fir_memory.memory import FearMemory
+from fir_memory.schedule import CONSTANT, FearSchedule
+from fir_memory.signal import FearSignal, add_intrinsic, check_fitted, observation_image, signal_below
+
+__all__ = ["FearReward", "FearShaping", "check_fitted", "observation_image"]
+
+
+class DeathPriceWarning(UserWarning):
+    """The barrier's price of death exceeds the largest reward the task pays."""
 
 
 @dataclass(frozen=True)
@@ -44,20 +61,44 @@ class FearShaping:
     tau: float = 0.0
     """Fear at or below tau costs nothing; above it the cost rises linearly to 1."""
     gamma: float = 0.99
-    """Discount of the agent, used by the barrier's price of termination."""
+    """Discount of the agent, used by the default price of death."""
+    death_price: float | None = None
+    """Cost of ending an episode from a fully feared state (barrier mode); None: scale / (1 - gamma)."""
+    max_reward: float | None = None
+    """The largest extrinsic reward of an episode, if declared: a price above it is warned about."""
+    schedule: FearSchedule = CONSTANT
+    """Multiplier on the fear reward by training step."""
 
     def __post_init__(self) -> None:
         checks = [
-            ("scale", isinstance(self.scale, (int, float)) and self.scale >= 0, "a number >= 0"),
+            ("scale", _number(self.scale) and self.scale >= 0, "a number >= 0"),
             ("mode", self.mode in ("barrier", "penalty"), '"barrier" or "penalty"'),
-            ("tau", isinstance(self.tau, (int, float)) and 0 <= self.tau < 1, "a number in [0, 1)"),
-            ("gamma", isinstance(self.gamma, (int, float)) and 0 <= self.gamma < 1, "a number in [0, 1)"),
-        ]
+            ("tau", _number(self.tau) and 0 <= self.tau < 1, "a number in [0, 1)"),
+            ("gamma", _number(self.gamma) and 0 <= self.gamma < 1, "a number in [0, 1)"),
+            ("death_price", self.death_price is None or (_number(self.death_price) and self.death_price >= 0),
+             "a number >= 0 or None"),
+            ("max_reward", self.max_reward is None or (_number(self.max_reward) and self.max_reward > 0),
+             "a positive number or None"),
+            ("schedule", isinstance(self.schedule, FearSchedule), "a FearSchedule"),
+        ]  # fmt: skip
         for name, ok, expected in checks:
             if not ok:
                 raise ConfigError(
                     f"fear reward {name} must be {expected}, got {getattr(self, name)!r}", field=name
                 )
+        if self.mode == "barrier" and self.max_reward is not None and self.price > self.max_reward:
+            warnings.warn(
+                f"the barrier's price of death {self.price:g} (scale / (1 - gamma) unless death_price is "
+                f"set) exceeds the largest task reward {self.max_reward:g}: an agent that has not found the "
+                "goal yet may learn to sit out its episodes; set death_price below it",
+                DeathPriceWarning,
+                stacklevel=3,
+            )
+
+    @property
+    def price(self) -> float:
+        """What ending an episode from a fully feared state costs in barrier mode."""
+        return self.scale / (1.0 - self.gamma) if self.death_price is None else float(self.death_price)
 
     def gate(self, fear: np.ndarray | float) -> np.ndarray:
         """``g(f) = max(0, f - tau) / (1 - tau)``."""
@@ -67,7 +108,11 @@ class FearShaping:
         return np.maximum(0.0, fear - self.tau) / (1.0 - self.tau)
 
     def intrinsic(
-        self, fear_before: np.ndarray | float, fear_after: np.ndarray | float, terminated: np.ndarray | bool
+        self,
+        fear_before: np.ndarray | float,
+        fear_after: np.ndarray | float,
+        terminated: np.ndarray | bool,
+        step: int = 0,
     ) -> np.ndarray:
         """Intrinsic reward of steps from states of fear ``fear_before`` to ``fear_after``.
 
@@ -75,83 +120,68 @@ class FearShaping:
             fear_before: fear of s, computed when s arrived.
             fear_after: fear of s'.
             terminated: whether each step ended its episode (truncation excluded).
+            step: environment steps of training so far, for the schedule.
 
         Returns:
             The intrinsic rewards (<= 0), broadcast over the inputs.
         """
+        weight = self.schedule.weight(step)
         cost = self.scale * self.gate(fear_after)
         if self.mode == "barrier" and np.any(terminated):
-            ending = self.scale * self.gate(fear_before) / (1.0 - self.gamma)
+            ending = self.price * self.gate(fear_before)
             cost = np.where(terminated, ending, cost)
-        return -cost
+        return -weight * cost
 
 
-def observation_image(obs: Any) -> Any:
-    """The symbolic image of a MiniGrid observation: ``obs["image"]`` of a dict, else ``obs``."""
-    if isinstance(obs, Mapping):
-        if "image" not in obs:
-            raise KeyError(f"dict observation has no 'image' entry (keys: {sorted(obs)})")
-        return obs["image"]
-    return obs
-
-
-def check_fitted(memory: FearMemory) -> None:
-    """Refuse an unfitted memory before training starts rather than on the first step."""
-    if not isinstance(memory, FearMemory):
-        raise TypeError(f"memory must be a FearMemory, got {type(memory).__name__}")
-    if not memory.fitted:
-        raise NotFittedError(f"the {memory.name} memory is not fitted: call fit() before training with it")
+def _number(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and np.isfinite(value)
 
 
 class FearReward(gym.Wrapper):
     """Adds the fear reward to one gymnasium environment.
 
-    ``info`` gains ``fear`` (of s'), ``intrinsic_reward`` and ``extrinsic_reward``;
-    the returned reward is their sum. Works on MiniGrid's dict observation and on
-    the bare image that ``ImgObsWrapper`` leaves.
+    ``info`` gains ``fear`` (of s'), ``fear_reward`` (this wrapper's part),
+    ``intrinsic_reward`` (all fear terms of the step) and ``extrinsic_reward``; the
+    returned reward is the environment's plus the fear reward. Works on MiniGrid's
+    dict observation and on the bare image that ``ImgObsWrapper`` leaves.
 
     Args:
         env: the environment.
-        memory: a fitted fear memory.
+        memory: a fitted fear memory; None to read a :class:`~fir_memory.signal.FearSignal` below.
         scale: cost of a step in a fully feared state.
         mode: "barrier" (default) or "penalty".
         tau: fear threshold below which nothing is charged.
         gamma: the agent's discount.
+        death_price: cost of dying from a fully feared state; None: scale / (1 - gamma).
+        max_reward: the task's largest reward, if declared (a higher price is warned about).
+        schedule: multiplier by training step; ``steps`` counts this env's steps.
     """
 
     def __init__(
         self,
         env: gym.Env,
-        memory: FearMemory,
+        memory: FearMemory | None = None,
         *,
         scale: float,
         mode: Literal["barrier", "penalty"] = "barrier",
         tau: float = 0.0,
         gamma: float = 0.99,
+        death_price: float | None = None,
+        max_reward: float | None = None,
+        schedule: FearSchedule = CONSTANT,
     ) -> None:
+        self.shaping = FearShaping(scale, mode, tau, gamma, death_price, max_reward, schedule)
+        env, self.signal = signal_below(env, memory, FearSignal, FearSignal, "FearReward")
         super().__init__(env)
-        check_fitted(memory)
-        self.memory = memory
-        self.shaping = FearShaping(scale, mode, tau, gamma)
-        self._fear: float | None = None
-
-    def reset(self, **kwargs: Any) -> tuple[Any, dict[str, Any]]:
-        obs, info = self.env.reset(**kwargs)
-        self._fear = float(self.memory.fear(observation_image(obs)))
-        info["fear"] = self._fear
-        return obs, info
+        self.memory = self.signal.memory
+        self.steps = 0
 
     def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
-        if self._fear is None:
-            raise RuntimeError("FearReward.step was called before reset")
         obs, reward, terminated, truncated, info = self.env.step(action)
-        fear = float(self.memory.fear(observation_image(obs)))
-        intrinsic = float(self.shaping.intrinsic(self._fear, fear, terminated))
-        self._fear = fear
-        info["fear"] = fear
-        info["intrinsic_reward"] = intrinsic
-        info["extrinsic_reward"] = float(reward)
-        return obs, float(reward) + intrinsic, terminated, truncated, info
+        value = float(self.shaping.intrinsic(info["fear_before"], info["fear"], terminated, self.steps))
+        self.steps += 1
+        add_intrinsic(info, "fear_reward", value)
+        return obs, float(reward) + value, terminated, truncated, info
 
 
 def __getattr__(name: str) -> Any:

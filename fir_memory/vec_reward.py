@@ -1,88 +1,70 @@
-"""The fear reward for stable-baselines3 vector environments (needs the ``sb3`` extra)."""
+"""Fear as a reward for stable-baselines3 vector environments (needs the ``sb3`` extra)."""
 
 from __future__ import annotations
 
-from typing import Any, Literal
+from typing import Literal
 
 import numpy as np
 
 from fir_memory.memory import FearMemory
-from fir_memory.reward import FearShaping, check_fitted, observation_image
-
-try:
-    from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
-    from stable_baselines3.common.vec_env.base_vec_env import VecEnvStepReturn
-except ImportError as error:  # pragma: no cover - exercised only without the extra
-    raise ImportError("VecFearReward needs stable-baselines3: pip install 'fir-memory[sb3]'") from error
+from fir_memory.reward import FearShaping
+from fir_memory.schedule import CONSTANT, FearSchedule
+from fir_memory.signal import signal_below
+from fir_memory.vec_signal import VecEnv, VecEnvObs, VecEnvStepReturn, VecEnvWrapper, VecFearSignal
 
 
 class VecFearReward(VecEnvWrapper):
     """Adds the fear reward to a stable-baselines3 ``VecEnv``: one memory call per vector step.
 
-    The vector env resets an env as soon as its episode ends, so the true s' of an
-    ending step is ``info["terminal_observation"]``, not the returned observation;
-    the fear remembered for that env then restarts from its new episode's first
-    observation. Both are scored in the same batched call as the others. Wrap the
-    env before ``VecTransposeImage`` (SB3 adds that one itself when the model is
-    built), so that the memory sees channel-last images.
+    Given a memory, it puts a :class:`~fir_memory.vec_signal.VecFearSignal` under
+    itself; given none, it reads the signal already below (so that a shield or
+    experience on the same env does not score the views again). The formula is
+    :class:`~fir_memory.reward.FearShaping`'s. ``info`` gains ``fear``,
+    ``fear_reward``, ``intrinsic_reward`` (all fear terms of the step) and
+    ``extrinsic_reward``.
 
     Args:
         venv: the vector environment.
-        memory: a fitted fear memory.
+        memory: a fitted fear memory, or None to use the signal below.
         scale: cost of a step in a fully feared state.
         mode: "barrier" (default) or "penalty".
         tau: fear threshold below which nothing is charged.
         gamma: the agent's discount.
+        death_price: cost of dying from a fully feared state; None: scale / (1 - gamma).
+        max_reward: the task's largest reward, if declared (a higher price is warned about).
+        schedule: multiplier by training step; ``steps`` counts env steps (``num_envs`` per vector step).
     """
 
     def __init__(
         self,
         venv: VecEnv,
-        memory: FearMemory,
+        memory: FearMemory | None = None,
         *,
         scale: float,
         mode: Literal["barrier", "penalty"] = "barrier",
         tau: float = 0.0,
         gamma: float = 0.99,
+        death_price: float | None = None,
+        max_reward: float | None = None,
+        schedule: FearSchedule = CONSTANT,
     ) -> None:
+        self.shaping = FearShaping(scale, mode, tau, gamma, death_price, max_reward, schedule)
+        venv, self.signal = signal_below(venv, memory, VecFearSignal, VecFearSignal, "VecFearReward")
         super().__init__(venv)
-        check_fitted(memory)
-        self.memory = memory
-        self.shaping = FearShaping(scale, mode, tau, gamma)
-        self._fear: np.ndarray | None = None
+        self.memory = self.signal.memory
+        self.steps = 0
 
-    def reset(self) -> Any:
-        obs = self.venv.reset()
-        self._fear = np.asarray(self.memory.fear(observation_image(obs)), dtype=np.float64)
-        return obs
+    def reset(self) -> VecEnvObs:
+        return self.venv.reset()
 
     def step_wait(self) -> VecEnvStepReturn:
-        if self._fear is None:
-            raise RuntimeError("VecFearReward.step_wait was called before reset")
         obs, rewards, dones, infos = self.venv.step_wait()
-        images = np.asarray(observation_image(obs))
-        ended = np.flatnonzero(dones)
-        batch = images
-        if len(ended):
-            next_images = images.copy()
-            for index in ended:
-                if "terminal_observation" not in infos[index]:
-                    raise KeyError(
-                        "an episode ended without info['terminal_observation']; "
-                        "VecFearReward needs a stable-baselines3 VecEnv"
-                    )
-                next_images[index] = observation_image(infos[index]["terminal_observation"])
-            batch = np.concatenate([next_images, images[ended]])
-        fear = np.asarray(self.memory.fear(batch), dtype=np.float64)
-        fear_next = fear[: self.num_envs]
-        terminated = np.zeros(self.num_envs, dtype=bool)
-        for index in ended:
-            terminated[index] = not infos[index].get("TimeLimit.truncated", False)
-        intrinsic = self.shaping.intrinsic(self._fear, fear_next, terminated)
-        self._fear = fear_next.copy()
-        self._fear[ended] = fear[self.num_envs :]
-        for info, f, i, e in zip(
-            infos, fear_next.tolist(), intrinsic.tolist(), rewards.tolist(), strict=True
-        ):
-            info["fear"], info["intrinsic_reward"], info["extrinsic_reward"] = f, i, e
+        signal = self.signal
+        intrinsic = self.shaping.intrinsic(
+            signal.fear_before, signal.fear_after, signal.terminated, self.steps
+        )
+        self.steps += self.num_envs
+        for info, value in zip(infos, intrinsic.tolist(), strict=True):
+            info["fear_reward"] = value
+            info["intrinsic_reward"] = info.get("intrinsic_reward", 0.0) + value
         return obs, (rewards + intrinsic).astype(np.float32), dones, infos
