@@ -8,7 +8,10 @@ A backend is a small subclass that fills in a few methods:
   contents (all that ``fit`` does for a memory that learns nothing);
 - :meth:`FearMemory.fit_features` learns from the examples and then writes them,
   for memories that train;
-- :meth:`FearMemory.score` maps a batch of features to fear in [0, 1].
+- :meth:`FearMemory.score` maps a batch of features to fear in [0, 1];
+- :meth:`FearMemory.append_features` adds examples to what is stored, in
+  amortised O(1) per example (optional: memories that keep learning while an
+  agent trains), with :meth:`FearMemory.stored_count` saying how many it holds.
 
 Everything else (input validation, encoding, seeding, timing, metrics,
 checkpoints) lives here once.
@@ -153,6 +156,44 @@ class FearMemory(nn.Module, ABC, Generic[ConfigT]):
         """Make ``examples`` the memory's contents, keeping whatever was learned (see :meth:`write`)."""
         raise NotImplementedError(f"{type(self).__name__} does not store examples (it has no write_features)")
 
+    def append_features(self, examples: Examples) -> None:
+        """Add ``examples`` to the memory's contents, without retraining or rebuilding (see :meth:`append`).
+
+        Called under ``torch.no_grad()``. A backend should make one example cost
+        amortised O(1), independent of how many are stored (see
+        :mod:`fir_memory.growable`); the result should be what :meth:`write_features`
+        of the old contents followed by ``examples`` would have stored.
+        """
+        raise NotImplementedError(f"{type(self).__name__} cannot append examples (it has no append_features)")
+
+    def clear_features(self) -> None:
+        """Empty the memory's contents, keeping its parameters (see :meth:`clear`).
+
+        By default this writes no examples (:meth:`write_features` of an empty set);
+        a backend may do it more directly.
+        """
+        width = self.encoder.feature_dim
+        assert width is not None, "clear_features needs a built memory"
+        features = torch.zeros(0, width, device=self.device)
+        self.write_features(Examples(features, torch.zeros(0, dtype=torch.int64, device=self.device)))
+
+    def stored_count(self) -> int | None:
+        """How many examples the memory holds, or None if it keeps no count (the default).
+
+        Called on every score, so it must be cheap (a length, not a reduction). A
+        memory whose count is 0 scores fear 0.0 for every observation; None opts out
+        of that rule (the oracle, memories that know their answer without examples,
+        and backends that predate this hook).
+        """
+        return None
+
+    def sync(self) -> None:  # noqa: B027  (optional hook)
+        """Bring contents that a backend keeps lazily after appends up to date.
+
+        Called before :meth:`state_dict` (so checkpoints hold them); a backend calls it
+        itself wherever else it needs them. Nothing by default.
+        """
+
     @abstractmethod
     def score(self, features: Tensor) -> Tensor:
         """Fear of each row of ``features`` (B, F): a (B,) tensor in [0, 1]."""
@@ -178,9 +219,22 @@ class FearMemory(nn.Module, ABC, Generic[ConfigT]):
             self.__dict__["_device"] = cached
         return cached
 
+    @property
+    def size(self) -> int:
+        """Number of stored examples (0 for a memory that stores nothing, or holds nothing yet)."""
+        if self.encoder.feature_dim is None:  # never built: nothing stored
+            return 0
+        return self.stored_count() or 0
+
     def _apply(self, fn: Any, *args: Any, **kwargs: Any) -> FearMemory:
         self.__dict__.pop("_device", None)
+        self.__dict__.pop("_growables", None)  # spare capacity stays behind; the next append adopts
         return super()._apply(fn, *args, **kwargs)
+
+    def state_dict(self, *args: Any, **kwargs: Any) -> Any:
+        """The module's state (see :meth:`torch.nn.Module.state_dict`), after :meth:`sync`."""
+        self.sync()
+        return super().state_dict(*args, **kwargs)
 
     def fit(
         self,
@@ -208,6 +262,7 @@ class FearMemory(nn.Module, ABC, Generic[ConfigT]):
         _check_dataset(heldout, "heldout", need_both=False)
         start = time.perf_counter()
         self.fit_details: dict[str, Any] = {}
+        self.__dict__.pop("_growables", None)  # the contents start afresh: no spare capacity to keep
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(seed)
             self.encoder.fit(data.obs)
@@ -247,6 +302,7 @@ class FearMemory(nn.Module, ABC, Generic[ConfigT]):
             seed: seeds whatever the write draws at random (e.g. an order of writes).
         """
         _check_dataset(data, "data", need_both=False)
+        self.__dict__.pop("_growables", None)  # the contents are replaced: no spare capacity to keep
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(seed)
             if self.encoder.feature_dim is None:
@@ -255,6 +311,62 @@ class FearMemory(nn.Module, ABC, Generic[ConfigT]):
             examples = self._examples(data)
             with torch.no_grad():
                 self.write_features(examples)
+        self.fitted = True
+
+    def append(self, obs: Any, labels: Any) -> None:
+        """Add labelled examples to what the memory holds, without retraining or rebuilding.
+
+        This is how a memory keeps learning while an agent trains: each call costs
+        amortised O(1) per example, however many are stored (the backend's
+        :meth:`append_features`). Learned parameters stay as they are; a memory that
+        was never fitted starts holding examples with its initial parameters (a
+        vector-encoder memory of unknown width takes the width of ``obs`` and is
+        built). The memory counts as fitted afterwards. Appending nothing (a batch of
+        0) is allowed and changes nothing. The global torch RNG is left as it was.
+
+        Args:
+            obs: a batch (B, ...) in the encoder's format, or one observation without
+                the batch axis.
+            labels: (B,) 1 for avoid and 0 for other (a scalar for a single observation).
+
+        Raises:
+            NotImplementedError: the memory stores no examples (``requires_fit`` is
+                False, e.g. the oracle), or its backend has no :meth:`append_features`.
+            ObservationError: ``obs`` does not suit the encoder.
+            DataError: ``labels`` are not 0/1 or do not match ``obs`` in number.
+        """
+        if not self.requires_fit:
+            raise NotImplementedError(
+                f"{type(self).__name__} knows its answer without examples and stores none "
+                "(requires_fit is False), so there is nothing to append to"
+            )
+        batch, single = self.encoder.batch(obs)
+        label_array = _check_labels(labels, len(batch), single)
+        if len(batch) == 0:
+            return
+        with torch.random.fork_rng(devices=[]), torch.no_grad():
+            if self.encoder.feature_dim is None:
+                self.encoder.fit(batch)
+                self.build(self.encoder.feature_dim)  # type: ignore[arg-type]
+            device = self.device
+            features = self.encoder.encode(batch).to(device)
+            self.append_features(Examples(features, torch.from_numpy(label_array).to(device)))
+        self.fitted = True
+
+    def clear(self) -> None:
+        """Empty the memory: it keeps its parameters but holds no examples, and scores fear 0.0.
+
+        The memory counts as fitted afterwards, ready for :meth:`append`: an agent can
+        start from no phobia examples and learn from its own experience only. For a
+        memory that stores nothing (``requires_fit`` False, e.g. the oracle) this does
+        nothing: it keeps scoring as before.
+        """
+        if not self.requires_fit:
+            return
+        self.__dict__.pop("_growables", None)
+        if self.encoder.feature_dim is not None:
+            with torch.random.fork_rng(devices=[]), torch.no_grad():
+                self.clear_features()
         self.fitted = True
 
     def fear(self, obs: Any) -> np.ndarray | float:
@@ -319,6 +431,8 @@ class FearMemory(nn.Module, ABC, Generic[ConfigT]):
             raise NotFittedError(
                 f"this {self.name} memory has not been fitted: call fit() or fir_memory.load()"
             )
+        if self._holds_nothing():
+            return np.zeros(batch.shape[0], dtype=np.float32)
         with torch.inference_mode():
             features = self.encoder.encode(batch)
             device = self.device
@@ -334,6 +448,30 @@ class FearMemory(nn.Module, ABC, Generic[ConfigT]):
         if np.isnan(fear).any():
             raise RuntimeError(f"{type(self).__name__}.score returned NaN fear")
         return np.clip(fear, 0.0, 1.0)
+
+    def _holds_nothing(self) -> bool:
+        """Whether this is a memory of examples that holds none (its fear is then 0.0)."""
+        if self.encoder.feature_dim is None:  # never built: a cleared vector memory, say
+            return self.requires_fit
+        return self.stored_count() == 0
+
+
+def _check_labels(labels: Any, count: int, single: bool) -> np.ndarray:
+    """Labels of ``count`` examples as an int64 array, after checking they are 0/1 and as many."""
+    if isinstance(labels, Tensor):
+        labels = labels.detach().cpu().numpy()
+    array = np.asarray(labels)
+    if array.dtype == object or array.dtype.kind not in "biuf":
+        raise DataError(f"labels must be numbers, 0 (other) or 1 (avoid), got dtype {array.dtype}")
+    if single and array.ndim == 0:
+        array = array.reshape(1)
+    if array.shape != (count,):
+        what = "one observation" if single else f"a batch of {count} observations"
+        expected = "a scalar label or shape (1,)" if single else f"shape ({count},)"
+        raise DataError(f"labels for {what} must have {expected}, got shape {array.shape}")
+    if count and not ((array == OTHER) | (array == AVOID)).all():  # np.isin costs 50 us here
+        raise DataError(f"labels must be 0 (other) or 1 (avoid), found {np.unique(array)}")
+    return array.astype(np.int64)
 
 
 def _check_dataset(data: Any, what: str, *, need_both: bool = True) -> None:

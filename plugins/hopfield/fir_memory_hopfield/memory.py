@@ -66,6 +66,17 @@ is: the keys are stored projected, normalised, multiplied by beta and
 transposed, the avoid column and the class term as vectors. A score is then a
 projection, a norm, one product with the keys, one softmax and one
 matrix-vector product; each update step adds a softmax and two products.
+
+Appending (:meth:`fir_memory.FearMemory.append`) projects only the new examples
+and adds them as columns of ``keys_t`` and entries of ``avoid`` and ``bias``, in
+amortised O(1) per example (:mod:`fir_memory.growable`; ``keys_t`` is then a view
+of a wider storage, which the product reads at the same speed). The class term
+is the one part that depends on every pattern: when an append changes the class
+counts, ``-log n_c`` changes for all N patterns. So an append only marks it
+stale, and the next score (or checkpoint) recomputes it once, in O(N), which the
+score's own (B, D) x (D, N) product outweighs; a score without appends before it
+pays one attribute test. The result equals :meth:`write_features` of all the
+examples at once, up to float rounding of the projection.
 """
 
 from __future__ import annotations
@@ -79,6 +90,7 @@ from torch import Tensor, nn
 
 from fir_memory import FearMemory
 from fir_memory.config import require
+from fir_memory.growable import append_rows
 from fir_memory.memory import Examples
 from fir_memory.training import EpisodicConfig, train_episodes
 from fir_memory_hopfield.retrieval import retrieve
@@ -147,6 +159,7 @@ class HopfieldMemory(FearMemory[HopfieldConfig]):
         self.register_buffer("keys_t", torch.zeros(width, 0))
         self.register_buffer("avoid", torch.zeros(0))
         self.register_buffer("bias", torch.zeros(0))
+        self._bias_stale = False
 
     # -- the public maths -------------------------------------------------------------
 
@@ -221,10 +234,35 @@ class HopfieldMemory(FearMemory[HopfieldConfig]):
         self.avoid = (examples.labels == 1).to(self.keys_t.dtype)
         term = self.class_term(examples.labels)
         self.bias = torch.zeros_like(self.avoid) if term is None else term.to(self.keys_t.dtype)
+        self._bias_stale = False
+
+    def append_features(self, examples: Examples) -> None:
+        dtype = self.keys_t.dtype
+        append_rows(self, "keys_t", (self._beta() * self.keys(examples.features)).T.to(dtype), dim=1)
+        append_rows(self, "avoid", (examples.labels == 1).to(dtype))
+        # Placeholder class terms: the counts changed, so every pattern's term is refreshed
+        # lazily (sync), once, before the next score reads it.
+        append_rows(self, "bias", torch.zeros(len(examples), dtype=dtype, device=self.bias.device))
+        self._bias_stale = self._bias_stale or self.config.balance != "none"
+
+    def stored_count(self) -> int:
+        return self.avoid.shape[0]
+
+    def sync(self) -> None:
+        """Recompute the class term of every pattern after appends changed the class counts (O(N))."""
+        if not self._bias_stale:
+            return
+        labels = self.avoid.to(torch.int64)
+        term = self.class_term(labels)
+        assert term is not None  # stale only with balance on
+        self.bias.copy_(term)  # in place: the bias stays the growable view appends extend
+        self._bias_stale = False
 
     def score(self, features: Tensor) -> Tensor:
         # retrieve() with beta folded into the stored keys (keys_t = beta K^T), in as few
         # operations as it takes: this runs on every environment step.
+        if self._bias_stale:
+            self.sync()
         query = features
         if self.query_projection is not None:
             query = nn.functional.linear(query, self.query_projection.weight)

@@ -18,6 +18,12 @@ and searched by Hamming distance, which for 0/1 vectors is the squared Euclidean
 distance; any other encoder or metric stores float32 rows. Either way a call is
 one batched product per block of stored rows and one top-k, never a loop over
 queries.
+
+Appending (:meth:`fir_memory.FearMemory.append`) adds rows to the stored ones in
+amortised O(1) per example (:mod:`fir_memory.growable`) and extends the search
+index in place with the new rows only, so a memory that keeps learning while an
+agent trains never rebuilds; the result is bit for bit the memory that writing
+all the examples at once would give.
 """
 
 from __future__ import annotations
@@ -31,6 +37,7 @@ from torch import Tensor
 
 from fir_memory import FearMemory, MemoryConfig
 from fir_memory.config import require
+from fir_memory.growable import append_rows
 from fir_memory.memory import Examples
 from fir_memory_knn.search import BinaryIndex, DenseIndex, unpack_bits
 
@@ -87,6 +94,35 @@ class KNNMemory(FearMemory[KNNConfig]):
         else:
             self.keys = examples.features.clone()
         self.values = examples.labels.to(torch.float32)
+        self._index = None
+
+    def append_features(self, examples: Examples) -> None:
+        # The stored rows grow in place (capacity doubling); a search index built for the
+        # rows before the append is extended with the new rows rather than dropped.
+        cached = self._index if self._index is not None and self._index[0] == self._stamp() else None
+        if self.binary:
+            rows = BinaryIndex.from_features(examples.features)
+            append_rows(self, "packed", rows.packed)
+            append_rows(self, "popcounts", rows.popcounts)
+        else:
+            append_rows(self, "keys", examples.features)
+        append_rows(self, "values", examples.labels.to(torch.float32))
+        self._index = None
+        if cached is None:
+            return
+        _, index, copy = cached
+        if isinstance(index, BinaryIndex):
+            index.extend(self.packed, self.popcounts)
+            if copy is not None and len(self.packed) <= SMALL:
+                copy.extend(examples.features)
+            else:
+                copy = None
+        else:
+            index.extend(examples.features, keys=self.keys)
+        self._index = (self._stamp(), index, copy)
+
+    def stored_count(self) -> int:
+        return self.values.shape[0]
 
     def fit_features(self, train: Examples, heldout: Examples) -> None:
         self.write_features(train)
@@ -101,7 +137,7 @@ class KNNMemory(FearMemory[KNNConfig]):
         batches through it: the same exact distances in fewer operations, which is what
         counts on every environment step; large batches go through the bit-packed rows.
         """
-        stamp = (self.packed.data_ptr(), self.keys.data_ptr(), self.values.shape[0])
+        stamp = self._stamp()
         if self._index is None or self._index[0] != stamp:
             copy = None
             if not self.binary:
@@ -115,6 +151,13 @@ class KNNMemory(FearMemory[KNNConfig]):
         if copy is not None and batch * copy.keys.shape[0] <= SMALL_WORK:
             return copy
         return index
+
+    def _stamp(self) -> tuple[int, int, int]:
+        # Which rows an index was built for. Writes and loads replace the stored tensors
+        # (a new address: the cached index keeps the old ones alive); appends keep the
+        # address of a storage with room to spare but change the number of rows, and never
+        # touch rows already stored. So address and length identify the rows.
+        return (self.packed.data_ptr(), self.keys.data_ptr(), self.values.shape[0])
 
     def neighbours(self, features: Tensor, k: int | None = None) -> tuple[Tensor, Tensor]:
         """Distances and indices (B, k) of the k nearest stored examples of encoded features (B, F)."""

@@ -24,6 +24,8 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
+from fir_memory.growable import append_rows
+
 CHUNK = 4096
 """Stored rows per block of the search."""
 
@@ -38,7 +40,7 @@ def pack_bits(features: Tensor) -> Tensor:
     rows, width = features.shape
     padded = torch.nn.functional.pad(features.to(torch.uint8), (0, (-width) % 8))
     weights = torch.tensor([128, 64, 32, 16, 8, 4, 2, 1], dtype=torch.uint8)
-    return (padded.view(rows, -1, 8) * weights).sum(dim=2, dtype=torch.uint8)
+    return (padded.view(rows, padded.shape[1] // 8, 8) * weights).sum(dim=2, dtype=torch.uint8)
 
 
 def unpack_bits(packed: Tensor) -> Tensor:
@@ -70,6 +72,24 @@ class DenseIndex:
 
     def __len__(self) -> int:
         return self.keys.shape[0]
+
+    def extend(self, rows: Tensor, keys: Tensor | None = None) -> None:
+        """Add stored rows at the end in amortised O(len(rows)): the index built on all rows.
+
+        Args:
+            rows: the new rows (K, F), float32.
+            keys: for the "l2" metric, the whole stored rows after the append, ``rows``
+                being their last K: the index then holds them as they are, without a
+                copy. None, and always with "cosine" (whose index keeps normalised
+                rows), makes the index keep rows of its own.
+        """
+        if self.metric == "cosine":
+            rows = torch.nn.functional.normalize(rows, dim=1)
+        if keys is not None and self.metric != "cosine":
+            self.keys = keys
+        else:
+            append_rows(self, "keys", rows)
+        append_rows(self, "norms", (rows * rows).sum(dim=1))
 
     def search(self, queries: Tensor, k: int) -> tuple[Tensor, Tensor]:
         """Distances and indices (B, k) of the k nearest stored rows of each query (B, F), nearest first."""
@@ -121,6 +141,20 @@ class BinaryIndex:
 
     def __len__(self) -> int:
         return len(self.packed)
+
+    def extend(self, packed: Tensor, popcounts: Tensor) -> None:
+        """Take the stored rows after an append, of which only the last ones are new: O(new rows).
+
+        Args:
+            packed: all stored rows, bit-packed, the old ones first and unchanged.
+            popcounts: the number of ones of each of them.
+        """
+        old = len(self.popcounts)
+        new = popcounts[old:]
+        if len(new):
+            first = popcounts[0]
+            self.uniform = self.uniform and bool((new == first).all())
+        self.packed, self.popcounts = packed, popcounts
 
     @property
     def width(self) -> int:

@@ -31,6 +31,19 @@ calibrated on further episodes so that fear is near 0 or 1 where the memory is
 sure. Then the whole phobia set is written into the saved ``M``. ``score`` folds
 the read into the key projection at fit time, so that an environment step costs
 the encoding, one matrix product, a norm and a sigmoid.
+
+Appending (:meth:`fir_memory.FearMemory.append`) writes the new examples' keys
+into the existing ``M`` with the configured write rule, in the order given (no
+resampling for balance and no shuffle: an append writes exactly what it is
+given, once), adds their mass to the class mass and refolds the read-out. The
+memory is a fixed (2, key_dim) matrix, so this costs the same however many
+examples were written before: O(key_dim) per write plus the refold,
+O(features x key_dim). Appending in pieces equals writing everything in one
+sequence with ``balance="off"`` and ``write_order="given"``, up to float
+rounding (the key projection of a batch rounds differently from that of its
+pieces, and so do the blocks of the parallel writer). The memory's
+:attr:`~fir_memory.FearMemory.size` is the number of writes it holds (class
+mass / p_w), the repetitions of ``balance="resample"`` included.
 """
 
 from __future__ import annotations
@@ -38,7 +51,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal
 
 import torch
 from torch import Tensor, nn
@@ -160,6 +173,7 @@ class NAMMemory(FearMemory[NAMConfig]):
         # The read folded into the key projection (see _fold_readout): [W^T | W^T d] and [b | b . d].
         self.register_buffer("readout_weight", torch.zeros(feature_dim, config.key_dim + 1))
         self.register_buffer("readout_bias", torch.zeros(config.key_dim + 1))
+        self._writes: int | None = None  # stored_count's cache; None: count from class_mass
 
     # -- the memory -------------------------------------------------------------
 
@@ -248,7 +262,30 @@ class NAMMemory(FearMemory[NAMConfig]):
         memory, mass = self.memorise(self.keys(examples.features), examples.labels)
         self.memory.copy_(memory)
         self.class_mass.copy_(mass)
+        self._writes = None
         self._fold_readout()
+
+    def append_features(self, examples: Examples) -> None:
+        config = self.config
+        values = nn.functional.one_hot(examples.labels, CLASSES).to(self.memory.dtype)
+        writer = primitives.write_parallel if config.write_mode == "parallel" else primitives.write_sequence
+        keys = self.keys(examples.features)
+        memory = writer(self.memory, keys, values, config.write_probability, config.erase_probability)
+        self.memory.copy_(memory)
+        self.class_mass.add_(values.sum(dim=0) * config.write_probability)
+        self._writes = None
+        self._fold_readout()
+
+    def stored_count(self) -> int:
+        # The writes held, from the class mass (each write adds p_w), cached: this runs on
+        # every score, and a reduction with a sync costs more than the rest of the check.
+        if self._writes is None:
+            self._writes = round(float(self.class_mass.sum()) / self.config.write_probability)
+        return self._writes
+
+    def _load_from_state_dict(self, *args: Any, **kwargs: Any) -> None:
+        self._writes = None  # the class mass is about to change in place
+        super()._load_from_state_dict(*args, **kwargs)
 
     @torch.no_grad()
     def _fold_readout(self) -> None:

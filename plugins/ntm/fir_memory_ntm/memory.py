@@ -23,6 +23,17 @@ Training is few-shot, in episodes, through the shared
 into a fresh memory, reads it for the queries, and takes one Adam step on their
 cross-entropy. ``fit`` then writes the whole phobia set into the memory that
 ``fear`` reads. See the plugin's README for the slot policy and the figures.
+
+Appending (:meth:`fir_memory.FearMemory.append`) writes new examples into the
+memory as it is, without training. With ``slots=None`` they take fresh slots at
+the end: the slots and their precomputed read-out grow in amortised O(1) per
+example (:mod:`fir_memory.growable`), only the new rows computed. Every slot's
+usage decays with each write, an O(N) update per append; but with one slot per
+example the slots are written in turn, so slot i's usage is always
+``usage_decay ** (N - 1 - i)``, and an append leaves it to :meth:`NTMMemory.sync`
+(before a checkpoint, or when asked) to fill it in from that closed form. With an
+integer ``slots`` an append is :meth:`NTMMemory.write_slots` into the current
+memory (least-used slots, O(S)) and a fresh read-out of the S slots.
 """
 
 from __future__ import annotations
@@ -35,6 +46,7 @@ from torch import Tensor, nn
 
 from fir_memory import FearMemory
 from fir_memory.config import require
+from fir_memory.growable import append_rows
 from fir_memory.memory import Examples
 from fir_memory.training import EpisodicConfig, train_episodes
 from fir_memory_ntm import addressing
@@ -116,6 +128,7 @@ class NTMMemory(FearMemory[NTMConfig]):
         # Precomputed at fit time for fast reading (see prepare_readout).
         self.register_buffer("slot_keys", torch.zeros(0, cfg.width))
         self.register_buffer("slot_readout", torch.zeros(0, cfg.head_hidden + 1))
+        self._usage_stale = False
 
     def _act(self, x: Tensor) -> Tensor:
         return torch.tanh(x) if self.config.activation == "tanh" else torch.relu(x)
@@ -235,7 +248,46 @@ class NTMMemory(FearMemory[NTMConfig]):
     def write_features(self, examples: Examples) -> None:
         state = self.write_slots(self.empty_state(len(examples)), examples.features, examples.labels)
         self.memory, self.label_memory, self.usage, self.written = state
+        self._usage_stale = False
         self.prepare_readout()
+
+    def append_features(self, examples: Examples) -> None:
+        if self.config.slots is not None:  # a capped memory: least-used slots, as write_slots does
+            self.sync()
+            current = MemoryState(self.memory, self.label_memory, self.usage, self.written)
+            state = self.write_slots(current, examples.features, examples.labels)
+            self.memory, self.label_memory, self.usage, self.written = state
+            self.prepare_readout()
+            return
+        # One slot per example: the new examples take fresh slots at the end, in order.
+        fresh = self.write_slots(self.empty_state(len(examples)), examples.features, examples.labels)
+        append_rows(self, "memory", fresh.memory)
+        append_rows(self, "label_memory", fresh.labels)
+        append_rows(self, "usage", fresh.usage)  # the old slots' decay is left to sync
+        append_rows(self, "written", fresh.written)
+        keys, readout = self._readout_rows(fresh.memory, fresh.labels)
+        append_rows(self, "slot_keys", keys)
+        append_rows(self, "slot_readout", readout)
+        self._usage_stale = True
+
+    def stored_count(self) -> int:
+        return self.slot_keys.shape[0]  # one row per written slot
+
+    def sync(self) -> None:
+        """Fill in the usage appends left out (``slots=None``): slot i's is ``usage_decay ** (N - 1 - i)``.
+
+        With one slot per example, slot i holds the i-th write, and each write decays
+        every usage by ``usage_decay`` and adds 1 to its own slot's; this is the same
+        vector :func:`~fir_memory_ntm.addressing.decay_usage` gives, bit for bit.
+        """
+        if not self._usage_stale:
+            return
+        count = self.usage.shape[0]
+        powers = self.config.usage_decay ** torch.arange(
+            count - 1, -1, -1, dtype=self.usage.dtype, device=self.usage.device
+        )
+        self.usage.copy_(powers)  # in place: the usage stays the growable view appends extend
+        self._usage_stale = False
 
     def prepare_readout(self) -> None:
         """Precompute from the written memory what :meth:`score` reads.
@@ -246,9 +298,14 @@ class NTMMemory(FearMemory[NTMConfig]):
         evidence, since the read weights sum to one).
         """
         written = self.written
-        values = torch.cat([self.memory[written], self.label_memory[written].unsqueeze(1)], dim=1)
-        self.slot_keys = self.config.max_strength * addressing.normalise_rows(values[:, :-1])
-        self.slot_readout = torch.cat([self.head_read(values), 2.0 * values[:, -1:] - 1.0], dim=1)
+        keys, readout = self._readout_rows(self.memory[written], self.label_memory[written])
+        self.slot_keys, self.slot_readout = keys, readout
+
+    def _readout_rows(self, memory: Tensor, labels: Tensor) -> tuple[Tensor, Tensor]:
+        """``slot_keys`` and ``slot_readout`` rows (see :meth:`prepare_readout`) of written slots."""
+        values = torch.cat([memory, labels.unsqueeze(1)], dim=1)
+        keys = self.config.max_strength * addressing.normalise_rows(values[:, :-1])
+        return keys, torch.cat([self.head_read(values), 2.0 * values[:, -1:] - 1.0], dim=1)
 
     def score(self, features: Tensor) -> Tensor:
         # read_fear with the readout precomputed. The strength is beta = max_strength * sigmoid(z),

@@ -1,0 +1,136 @@
+"""Appending to the kNN memory: equal to writing at once, the search index extended, learning from appends."""
+
+import numpy as np
+import pytest
+import torch
+
+import fir_memory
+from fir_memory.phobia import PhobiaDataset, collect, collect_with_heldout
+from fir_memory_knn import KNNMemory
+from fir_memory_knn.memory import SMALL
+
+
+@pytest.fixture(scope="module")
+def phobia_pair():
+    return collect_with_heldout(64, seed=0)
+
+
+@pytest.fixture(scope="module")
+def ball_rooms():
+    """Ball-only phobia data to append, and fresh ball rooms to measure on."""
+    return collect(32, hazards=("ball",), seed=1), collect(128, hazards=("ball",), seed=2)
+
+
+def in_pieces(memory: KNNMemory, data: PhobiaDataset, sizes=(1, 5, 2, 17)) -> None:
+    """Append ``data`` in pieces of varying size, scoring in between (so the index is cached)."""
+    start, turn = 0, 0
+    while start < len(data):
+        stop = start + sizes[turn % len(sizes)]
+        memory.append(data.obs[start:stop], data.labels[start:stop])
+        memory.fear(data.obs[:2])
+        start, turn = stop, turn + 1
+
+
+@pytest.mark.parametrize(
+    "config",
+    [{}, {"focus_sigma": 1.0}, {"metric": "cosine"}, {"kernel": "uniform", "k": 9}, {"channels": "all"}],
+    ids=["bit-packed", "float32", "cosine", "uniform", "all-channels"],
+)
+def test_appending_in_pieces_equals_writing_at_once(phobia_pair, config):
+    data, heldout = phobia_pair
+    whole = fir_memory.create("knn", **config)
+    whole.write(data)
+    pieces = fir_memory.create("knn", **config)
+    pieces.write(data.subset(np.arange(10)))
+    in_pieces(pieces, data.subset(np.arange(10, len(data))))
+    assert pieces.size == whole.size == len(data)
+    assert np.array_equal(pieces.fear(heldout.obs), whole.fear(heldout.obs))
+    features = whole.encoder.encode(whole.encoder.batch(heldout.obs[:64])[0])
+    for batch in (1, 64):  # the float copy (small batches) and the bit-packed rows (large ones)
+        expected, got = whole.neighbours(features[:batch]), pieces.neighbours(features[:batch])
+        assert torch.equal(got[0], expected[0]) and torch.equal(got[1], expected[1])
+
+
+def test_an_append_extends_the_cached_index_instead_of_rebuilding_it(phobia_pair):
+    data, heldout = phobia_pair
+    memory = fir_memory.create("knn")
+    memory.write(data)
+    memory.fear(heldout.obs[:1])
+    _, index, copy = memory._index
+    memory.append(heldout.obs[:3], heldout.labels[:3])
+    stamp, index_after, copy_after = memory._index
+    assert index_after is index and copy_after is copy  # extended in place
+    assert len(index) == len(copy) == len(data) + 3 and stamp == memory._stamp()
+    assert memory.packed.data_ptr() == memory.__dict__["_growables"]["packed"].data.data_ptr()
+    # The stamp changed although the storage did not move: the length is part of it.
+    pointer = memory.packed.data_ptr()
+    memory.append(heldout.obs[3:4], heldout.labels[3:4])
+    assert memory.packed.data_ptr() == pointer and memory._index[0] != stamp
+
+
+def test_an_index_not_cached_is_rebuilt_for_the_grown_rows(phobia_pair):
+    data, heldout = phobia_pair
+    memory = fir_memory.create("knn", focus_sigma=1.0)
+    memory.write(data)
+    memory._index = None
+    memory.append(heldout.obs[:5], heldout.labels[:5])
+    assert memory._index is None
+    whole = fir_memory.create("knn", focus_sigma=1.0)
+    whole.write(PhobiaDataset(np.concatenate([data.obs, heldout.obs[:5]]),
+                              np.concatenate([data.labels, heldout.labels[:5]])))  # fmt: skip
+    assert np.array_equal(memory.fear(heldout.obs), whole.fear(heldout.obs))
+
+
+def test_growing_past_the_float_copy_drops_it_and_stays_exact():
+    rng = np.random.default_rng(0)
+    views = rng.integers(0, 11, size=(SMALL + 6, 7, 7, 3)).astype(np.uint8)
+    labels = rng.integers(0, 2, size=SMALL + 6)
+    queries = rng.integers(0, 11, size=(8, 7, 7, 3)).astype(np.uint8)
+    memory = fir_memory.create("knn", kernel="uniform")
+    memory.write(PhobiaDataset(views[: SMALL - 2], labels[: SMALL - 2]))
+    memory.fear(queries[:1])
+    assert memory._index[2] is not None  # small: a float copy for small batches
+    memory.append(views[SMALL - 2 : SMALL], labels[SMALL - 2 : SMALL])
+    assert memory._index[2] is not None and len(memory._index[2]) == SMALL
+    memory.append(views[SMALL:], labels[SMALL:])
+    assert memory._index[2] is None  # past SMALL rows, searched bit-packed only
+    whole = fir_memory.create("knn", kernel="uniform")
+    whole.write(PhobiaDataset(views, labels))
+    assert np.array_equal(memory.fear(queries), whole.fear(queries))
+
+
+def test_ball_examples_appended_to_a_lava_memory_raise_its_accuracy_on_ball_views(ball_rooms):
+    ball, ball_heldout = ball_rooms
+    memory = fir_memory.create("knn")
+    memory.fit(collect(64, hazards=("lava",), seed=0), seed=0)
+    before = memory.accuracy(ball_heldout)
+    memory.append(ball.obs, ball.labels)
+    after = memory.accuracy(ball_heldout)
+    assert after >= before + 0.05, (before, after)  # measured: 0.53 -> 0.63
+
+
+@pytest.mark.parametrize("focus", [None, 1.0], ids=["one-hot", "focus"])
+def test_a_cleared_memory_learns_from_appends_alone(phobia_pair, focus):
+    data, heldout = phobia_pair
+    memory = fir_memory.create("knn", focus_sigma=focus)
+    memory.fit(data, heldout=heldout)
+    memory.clear()
+    assert memory.size == 0 and not memory.fear(heldout.obs).any()
+    for start in range(0, len(data), 8):  # as experience arrives: a few views at a time
+        memory.append(data.obs[start : start + 8], data.labels[start : start + 8])
+    accuracy = memory.accuracy(heldout)
+    assert accuracy >= (0.65 if focus is None else 0.95), accuracy  # measured: 0.71 and 1.0
+
+
+def test_a_checkpoint_after_appends_reloads_and_appends_on(tmp_path, phobia_pair):
+    data, heldout = phobia_pair
+    memory = fir_memory.create("knn", metric="cosine")
+    memory.fit(data, heldout=heldout)
+    in_pieces(memory, heldout.subset(np.arange(30)))
+    memory.save(tmp_path / "knn.safetensors")
+    loaded = fir_memory.load(tmp_path / "knn.safetensors")
+    assert torch.equal(loaded.keys, memory.keys) and loaded.keys.is_contiguous()
+    assert np.array_equal(loaded.fear(heldout.obs), memory.fear(heldout.obs))
+    for target in (memory, loaded):
+        target.append(heldout.obs[30:40], heldout.labels[30:40])
+    assert np.array_equal(loaded.fear(heldout.obs), memory.fear(heldout.obs))
