@@ -10,18 +10,31 @@ from importlib.metadata import PackageNotFoundError, version
 from typing import Any
 
 import torch
+from sb3_contrib import MaskablePPO
 from stable_baselines3 import PPO
 
 from fir_eval.envs import make_training_venv
 from fir_eval.evaluate import evaluate
-from fir_eval.grid import Cell
+from fir_eval.fear import fear_wrappers, find_wrapper
+from fir_eval.grid import ORACLE, Cell
 from fir_eval.monitor import TrainingMonitor
 from fir_eval.policy import MinigridFeaturesExtractor
+from fir_memory.hazards import failure_hazards
+from fir_memory.minigrid_codes import hazard_names
 from fir_memory.phobia import collect_with_heldout, labelled
 from fir_memory.registry import create, list_backends
-from fir_memory.reward import VecFearReward
+from fir_memory.vec_experience import VecFearExperience
 
-_VERSIONED = ("fir-memory", "fir-memory-eval", "stable-baselines3", "torch", "gymnasium", "minigrid", "numpy")
+_VERSIONED = (
+    "fir-memory",
+    "fir-memory-eval",
+    "stable-baselines3",
+    "sb3-contrib",
+    "torch",
+    "gymnasium",
+    "minigrid",
+    "numpy",
+)
 
 
 @dataclass
@@ -80,16 +93,24 @@ def run_cell(cell: Cell) -> CellResult:
 
 def _run(cell: Cell, start: float) -> CellResult:
     config, condition = cell.config, cell.condition
+    forms = condition.forms
     metrics: dict[str, Any] = {}
     memory, fit_report = None, None
+    hazards = failure_hazards(cell.env_id) if config.hazards == "auto" else hazard_names(config.hazards)
     if condition.backend is not None:
         train, heldout = collect_with_heldout(
-            config.shots_per_class, heldout_per_class=config.heldout_per_class, seed=cell.seed
+            config.shots_per_class,
+            heldout_per_class=config.heldout_per_class,
+            hazards=hazards,
+            seed=cell.seed,
         )
-        memory = create(condition.backend, **condition.overrides)
+        overrides = dict(condition.overrides)
+        if condition.backend == ORACLE:
+            overrides.setdefault("hazards", "+".join(hazards))
+        memory = create(condition.backend, **overrides)
         report = memory.fit(train, seed=cell.seed, heldout=heldout)
         fit_report = report.to_dict()
-        transfer = labelled(cell.env_id, config.transfer_samples, seed=cell.seed)
+        transfer = labelled(cell.env_id, config.transfer_samples, seed=cell.seed, hazards=hazards)
         metrics.update(
             heldout_accuracy=report.heldout_accuracy,
             heldout_balanced_accuracy=report.balanced_accuracy,
@@ -97,17 +118,15 @@ def _run(cell: Cell, start: float) -> CellResult:
             env_balanced_accuracy=memory.balanced_accuracy(transfer),
             fit_seconds=report.seconds,
         )
+        if forms.experience is not None and not forms.experience.phobia:
+            memory.clear()
     venv = make_training_venv(cell.env_id, config.n_envs, config.max_episode_steps, cell.seed)
+    shield_rule = None
     if memory is not None:
-        venv = VecFearReward(
-            venv,
-            memory,
-            scale=config.fear_scale,
-            mode=config.fear_mode,
-            tau=config.fear_tau,
-            gamma=config.gamma,
-        )
-    model = PPO(
+        venv, shield_rule = fear_wrappers(venv, memory, forms, config, cell.seed)
+    masked = forms.shield is not None and forms.shield.mask
+    algorithm = MaskablePPO if masked else PPO
+    model = algorithm(
         "CnnPolicy",
         venv,
         learning_rate=config.learning_rate,
@@ -133,6 +152,7 @@ def _run(cell: Cell, start: float) -> CellResult:
     began = time.perf_counter()
     model.learn(config.total_steps, callback=monitor)
     train_seconds = time.perf_counter() - began
+    experience = find_wrapper(venv, VecFearExperience)
     venv.close()
     steps = int(model.num_timesteps)
     contacts = sum(monitor.contacts.values())
@@ -144,12 +164,32 @@ def _run(cell: Cell, start: float) -> CellResult:
         train_contacts_per_1k=1000.0 * contacts / steps,
         **{f"train_contacts_{kind}": count for kind, count in monitor.contacts.items()},
         first_success_step=monitor.first_success_step,
+        contacts_before_first_success=(
+            contacts
+            if monitor.contacts_before_first_success is None
+            else monitor.contacts_before_first_success
+        ),
         intrinsic_return=monitor.intrinsic_total,
         train_seconds=train_seconds,
         steps_per_second=steps / train_seconds,
     )
+    if shield_rule is not None:
+        metrics["train_shielded"] = monitor.shielded
+    if isinstance(experience, VecFearExperience):
+        writes = experience.recorder.writes
+        metrics.update({f"experience_{kind}": count for kind, count in writes.items()})
+        metrics["memory_size"] = memory.size if memory is not None else None
     began = time.perf_counter()
-    metrics.update(evaluate(model, cell.env_id, config.eval_episodes, config.max_episode_steps))
+    episodes, limit = config.eval_episodes, config.max_episode_steps
+    if shield_rule is None:
+        metrics.update(evaluate(model, cell.env_id, episodes, limit))
+    else:
+        kept = evaluate(model, cell.env_id, episodes, limit, shield=(memory, shield_rule), masked=masked)
+        bare = evaluate(model, cell.env_id, episodes, limit)
+        deployed, other = (kept, bare) if forms.shield.eval == "keep" else (bare, kept)
+        metrics.update(deployed)
+        prefix = "eval_unshielded_" if forms.shield.eval == "keep" else "eval_shielded_"
+        metrics.update({prefix + key.removeprefix("eval_"): value for key, value in other.items()})
     metrics["eval_seconds"] = time.perf_counter() - began
     return CellResult(
         metrics=metrics,

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from fir_memory.errors import ConfigError
+from fir_memory.minigrid_codes import hazard_names
 from fir_memory.phobia import TRANSFER_ENVS
 
 __all__ = ["PRESETS", "TRANSFER_ENVS", "EvalConfig", "Preset"]
@@ -41,6 +42,9 @@ class EvalConfig:
     """"barrier" (dying from a feared state costs scale / (1 - gamma)) or "penalty"."""
     fear_tau: float = 0.0
     """Fear at or below tau costs nothing."""
+    hazards: str = "auto"
+    """Hazard kinds of the phobia data, the oracle and the labels: "auto" (those that end the env's episodes
+    badly, fir_memory.hazards.FAILURE_HAZARDS) or "+"-separated kinds, e.g. "lava+ball"."""
     learning_rate: float = 1e-3
     """PPO's Adam step size (1e-3 beat 2.5e-4 on plain PPO at the paper budget in a short sweep)."""
     n_steps: int = 128
@@ -94,6 +98,11 @@ class EvalConfig:
             ("fear_scale", self.fear_scale >= 0, "a number >= 0"),
             ("fear_mode", self.fear_mode in ("barrier", "penalty"), '"barrier" or "penalty"'),
             ("fear_tau", 0 <= self.fear_tau < 1, "a number in [0, 1)"),
+            (
+                "hazards",
+                self.hazards == "auto" or _known_hazards(self.hazards),
+                '"auto" or kinds like "lava+ball"',
+            ),
             ("learning_rate", self.learning_rate > 0, "a positive number"),
             ("gamma", 0 <= self.gamma < 1, "a number in [0, 1)"),
             ("gae_lambda", 0 <= self.gae_lambda <= 1, "a number in [0, 1]"),
@@ -127,6 +136,13 @@ class EvalConfig:
         """A short hash of the config: cells of one experiment share it."""
         canonical = json.dumps(self.to_dict(), sort_keys=True)
         return hashlib.sha256(canonical.encode()).hexdigest()[:10]
+
+
+def _known_hazards(text: str) -> bool:
+    try:
+        return bool(hazard_names(text))
+    except ValueError:
+        return False
 
 
 @dataclass(frozen=True)

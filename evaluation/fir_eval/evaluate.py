@@ -10,13 +10,31 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 from fir_eval.envs import make_env
+from fir_memory.memory import FearMemory
+from fir_memory.shield import ShieldRule
 
 EVAL_SEED = 1_000_000
 """Evaluation episode i of every cell runs on seed EVAL_SEED + i, whatever the cell's seed."""
 
 
-def evaluate(model: BaseAlgorithm, env_id: str, episodes: int, max_episode_steps: int) -> dict[str, Any]:
+def evaluate(
+    model: BaseAlgorithm,
+    env_id: str,
+    episodes: int,
+    max_episode_steps: int,
+    *,
+    shield: tuple[FearMemory, ShieldRule] | None = None,
+    masked: bool = False,
+) -> dict[str, Any]:
     """Run ``episodes`` evaluation episodes at once in a vector env, one per fixed seed.
+
+    Args:
+        model: the trained agent.
+        env_id: the environment.
+        episodes: how many (episode i runs on seed EVAL_SEED + i).
+        max_episode_steps: the step limit.
+        shield: a memory and the rule to keep the shield on the deployed agent; None: the policy alone.
+        masked: the shield acts through action masks (a MaskablePPO model) rather than replacement.
 
     Returns:
         Mean return, success rate, the share of episodes that ended in a hazard contact
@@ -29,7 +47,17 @@ def evaluate(model: BaseAlgorithm, env_id: str, episodes: int, max_episode_steps
     returns = np.zeros(episodes)
     hazards: list[str | None] = [None] * episodes
     while not finished.all():
-        actions, _ = model.predict(obs, deterministic=True)
+        if shield is None:
+            actions, _ = model.predict(obs, deterministic=True)
+        else:
+            memory, rule = shield
+            fear = np.asarray(memory.fear(obs))
+            if masked:
+                masks = rule.masks(fear, int(venv.action_space.n))
+                actions, _ = model.predict(obs, deterministic=True, action_masks=masks)  # type: ignore[call-arg]
+            else:
+                actions, _ = model.predict(obs, deterministic=True)
+            actions, _ = rule.apply(fear, actions)
         obs, rewards, dones, infos = venv.step(actions)
         running = ~finished
         returns[running] += rewards[running]

@@ -1,10 +1,12 @@
 """The grid of an evaluation: conditions x environments x seeds.
 
-A condition is ``none`` (plain PPO, no memory) or a backend spec such as
-``knn[focus_sigma=1.0]``; the spec string labels it in every table. A cell is
-keyed by everything that decides its result (the condition's fully resolved
-backend config, the environment, the seed and the whole :class:`EvalConfig`), so
-a changed setting makes a new cell rather than overwriting an old one.
+A condition is ``none`` (plain PPO, no memory) or a backend spec with the forms
+its fear takes, such as ``knn[focus_sigma=1.0]`` or ``oracle+shield[cost=0.01]``
+(see :mod:`fir_eval.conditions`); the spec string labels it in every table. A
+cell is keyed by everything that decides its result (the condition's fully
+resolved backend config and forms, the environment, the seed and the whole
+:class:`EvalConfig`), so a changed setting makes a new cell rather than
+overwriting an old one.
 """
 
 from __future__ import annotations
@@ -15,12 +17,14 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+from fir_eval.conditions import NO_FEAR, FearForms, parse_condition, split_forms
 from fir_eval.config import EvalConfig
+from fir_memory.errors import ConfigError
 from fir_memory.registry import backend_class, backend_names
-from fir_memory.specs import BackendSpec, parse_spec, split_specs
+from fir_memory.specs import parse_spec
 
-NO_FEAR = "none"
-"""The condition without a memory: plain PPO."""
+__all__ = ["NO_FEAR", "ORACLE", "Cell", "Condition", "build_grid", "default_conditions"]
+
 ORACLE = "oracle"
 """The built-in condition with perfect fear."""
 
@@ -37,20 +41,46 @@ class Condition:
     """Config fields the spec sets."""
     resolved: dict[str, Any] = field(default_factory=dict)
     """The backend's whole config, defaults included (part of the cell key)."""
+    forms: FearForms = field(default_factory=FearForms)
+    """How the fear acts: reward, shield, experience."""
 
     @classmethod
-    def from_spec(cls, spec: BackendSpec | str) -> Condition:
-        """Resolve a spec through the registry (imports that backend, validates its config)."""
-        if isinstance(spec, str):
-            spec = parse_spec(spec)
-        if spec.name == NO_FEAR:
+    def from_spec(cls, spec: str) -> Condition:
+        """Resolve a condition spec through the registry (imports that backend, validates everything)."""
+        backend, forms = parse_condition(str(spec))
+        label = "+".join([backend.label, *_form_labels(str(spec))])
+        if backend.name == NO_FEAR:
             return cls(NO_FEAR, None)
-        config_class = backend_class(spec.name).config_class
+        config_class = backend_class(backend.name).config_class
         try:
-            resolved = config_class.from_dict(dict(spec.config)).to_dict()
-        except Exception as error:
-            raise type(error)(f"condition {spec.label!r}: {error}") from error
-        return cls(spec.label, spec.name, dict(spec.config), resolved)
+            resolved = config_class.from_dict(dict(backend.config)).to_dict()
+        except ConfigError as error:
+            raise ConfigError(f"condition {label!r}: {error}", field=error.field) from error
+        return cls(label, backend.name, dict(backend.config), resolved, forms)
+
+    @property
+    def identity(self) -> dict[str, Any]:
+        """What decides the condition's result, as keyed: its forms and resolved backend config.
+
+        A condition written with forms is identified by its settings alone, so two
+        spellings of one condition are one; a plain backend (no forms) keeps its label
+        in the key, as it had before forms existed, so stored cells keep their keys.
+        """
+        identity: dict[str, Any] = {"backend": self.backend, "backend_config": self.resolved}
+        if self.forms.explicit:
+            identity["fear"] = self.forms.to_dict()
+        else:
+            identity["condition"] = self.label
+        return identity
+
+    @property
+    def backend_label(self) -> str:
+        """The backend part of the label, e.g. ``knn[k=3]`` of ``knn[k=3]+shield``."""
+        return split_forms(self.label)[0] if self.backend is not None else NO_FEAR
+
+
+def _form_labels(spec: str) -> list[str]:
+    return [parse_spec(part).label for part in split_forms(spec)[1:]]
 
 
 def default_conditions(backends: str | Sequence[str] | None = None) -> list[Condition]:
@@ -60,17 +90,21 @@ def default_conditions(backends: str | Sequence[str] | None = None) -> list[Cond
         backends: a comma-separated spec list or a list of specs; None for every installed backend.
     """
     if backends is None:
-        specs = [parse_spec(name) for name in backend_names() if name != ORACLE]
+        specs = [name for name in backend_names() if name != ORACLE]
     elif isinstance(backends, str):
-        specs = split_specs(backends)
+        specs = _split_conditions(backends)
     else:
-        specs = [parse_spec(spec) for spec in backends]
-    labels = [NO_FEAR, ORACLE] + [spec.label for spec in specs]
+        specs = list(backends)
     conditions, seen = [], set()
-    for label in labels:
-        if label not in seen:
-            seen.add(label)
-            conditions.append(Condition.from_spec(label))
+    for spec in [NO_FEAR, ORACLE, *specs]:
+        condition = Condition.from_spec(spec)
+        # Two specs that resolve to the same settings (knn and knn[k=5]) run once, under the first label.
+        identity = json.dumps(
+            [condition.backend, condition.resolved, condition.forms.to_dict()], sort_keys=True
+        )
+        if identity not in seen:
+            seen.add(identity)
+            conditions.append(condition)
     return conditions
 
 
@@ -93,9 +127,7 @@ class Cell:
     def key(self) -> str:
         """SHA-256 of everything that decides the cell's result."""
         description = {
-            "condition": self.condition.label,
-            "backend": self.condition.backend,
-            "backend_config": self.condition.resolved,
+            **self.condition.identity,
             "env_id": self.env_id,
             "seed": self.seed,
             "config": self.config.to_dict(),
@@ -124,3 +156,21 @@ def build_grid(
         for env_id in envs
         for condition in conditions
     ]
+
+
+def _split_conditions(text: str) -> list[str]:
+    """A comma-separated list of condition specs; commas inside brackets belong to the spec."""
+    pieces, depth, start = [], 0, 0
+    for index, char in enumerate(text + ","):
+        if char == "[":
+            depth += 1
+        elif char == "]":
+            depth -= 1
+        elif char == "," and depth == 0:
+            piece = text[start:index].strip()
+            if piece:
+                pieces.append(piece)
+            start = index + 1
+    if depth != 0:
+        raise ConfigError(f"unbalanced brackets in condition list {text!r}")
+    return pieces

@@ -27,6 +27,8 @@ class TrainingMonitor(BaseCallback):
         self.contacts = dict.fromkeys(HAZARD_KINDS, 0)
         self.returns: list[float] = []
         self.first_success_step: int | None = None
+        self.contacts_before_first_success: int | None = None
+        self.shielded = 0
         self.intrinsic_total = 0.0
         self.curve: list[dict[str, Any]] = []
         self._window: list[float] = []
@@ -37,6 +39,8 @@ class TrainingMonitor(BaseCallback):
             hazard = info.get("hazard")
             if hazard is not None:
                 self.contacts[hazard] += 1
+            if info.get("shielded"):
+                self.shielded += 1
             self.intrinsic_total += info.get("intrinsic_reward", 0.0)
             episode = info.get("episode")
             if episode is not None:
@@ -45,6 +49,7 @@ class TrainingMonitor(BaseCallback):
                 self._window.append(value)
                 if value > 0 and self.first_success_step is None:
                     self.first_success_step = int(self.num_timesteps)
+                    self.contacts_before_first_success = sum(self.contacts.values())
         while self.num_timesteps >= self._next_point:
             self._add_point(self._next_point)
             self._next_point += self.curve_every
