@@ -165,4 +165,10 @@ def test_the_vector_emergency_stop_resets_the_env_reports_the_episode_and_prices
     assert rewards[0] == pytest.approx(-0.3)  # priced as a death from a fully feared view
     _, _, dones, infos = venv.step(np.array([FORWARD, FORWARD]))  # env 0 stopped again; env 1 the goal
     assert dones.tolist() == [True, True] and infos[0]["shield_stop"] and infos[1]["episode"]["r"] > 0
-    assert [shape[0] for shape in calls] == [2, 2, 1, 3, 1]  # reset; step; the stopped env; 2 + restarted; stop
+    assert [shape[0] for shape in calls] == [
+        2,
+        2,
+        1,
+        3,
+        1,
+    ]  # reset; step; stop; 2 + 1; stop
