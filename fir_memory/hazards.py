@@ -53,7 +53,11 @@ _FORWARD = 2
 
 
 class HazardMonitor(gym.Wrapper):
-    """Sets ``info["hazard"]`` to "lava", "ball", "wall" or None on every step.
+    """Sets ``info["hazard"]`` to "lava", "ball", "wall" or None, and ``info["cost"]``, on every step.
+
+    ``info["cost"]`` is 1.0 on a hazard contact and 0.0 otherwise: the per-step cost
+    of the Safety-Gymnasium convention, so that any safe-RL code (a Lagrangian
+    method, a cost critic) can read it.
 
     A contact is a forward step into a cell holding that object which ends the
     episode: entering lava anywhere, and in Dynamic-Obstacles walking into a ball
@@ -72,4 +76,5 @@ class HazardMonitor(gym.Wrapper):
         obs, reward, terminated, truncated, info = self.env.step(action)
         contact = int(action) == _FORWARD and terminated and kind in HAZARD_KINDS
         info["hazard"] = kind if contact else None
+        info["cost"] = 1.0 if contact else 0.0
         return obs, reward, terminated, truncated, info

@@ -10,13 +10,14 @@ def test_entering_lava_is_a_lava_contact(lava_corner):
     env = HazardMonitor(lava_corner)
     env.reset(seed=0)
     _, _, terminated, _, info = env.step(FORWARD)
-    assert terminated and info["hazard"] == "lava"
+    assert terminated and info["hazard"] == "lava" and info["cost"] == 1.0
 
 
 def test_ordinary_steps_and_reaching_the_goal_are_no_contact(lava_corner):
     env = HazardMonitor(lava_corner)
     env.reset(seed=0)
-    assert env.step(RIGHT)[4]["hazard"] is None
+    info = env.step(RIGHT)[4]
+    assert info["hazard"] is None and info["cost"] == 0.0
     _, reward, terminated, _, info = env.step(FORWARD)
     assert terminated and reward > 0 and info["hazard"] is None
 

@@ -20,6 +20,7 @@ from fir_eval.grid import ORACLE, Cell
 from fir_eval.monitor import TrainingMonitor
 from fir_eval.policy import MinigridFeaturesExtractor
 from fir_memory.hazards import failure_hazards
+from fir_memory.lagrangian import VecLagrangianCost
 from fir_memory.minigrid_codes import hazard_names
 from fir_memory.phobia import collect_with_heldout, labelled
 from fir_memory.registry import create, list_backends
@@ -124,6 +125,10 @@ def _run(cell: Cell, start: float) -> CellResult:
     shield_rule = None
     if memory is not None:
         venv, shield_rule = fear_wrappers(venv, memory, forms, config, cell.seed)
+    lagrangian = None
+    if forms.lagrangian is not None:
+        update_every = config.n_steps * config.n_envs
+        venv = lagrangian = VecLagrangianCost(venv, forms.lagrangian.settings(), update_every=update_every)
     masked = forms.shield is not None and forms.shield.mask
     algorithm = MaskablePPO if masked else PPO
     model = algorithm(
@@ -175,6 +180,8 @@ def _run(cell: Cell, start: float) -> CellResult:
     )
     if shield_rule is not None:
         metrics["train_shielded"] = monitor.shielded
+    if lagrangian is not None:
+        metrics["lagrange_multiplier"] = lagrangian.multiplier
     if isinstance(experience, VecFearExperience):
         writes = experience.recorder.writes
         metrics.update({f"experience_{kind}": count for kind, count in writes.items()})

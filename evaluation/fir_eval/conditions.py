@@ -25,7 +25,10 @@ A backend without forms acts as ``+reward`` with the run's settings. The forms:
   policy plus shield; ``drop``: the policy alone; both are always measured);
 - ``experience``: ``radius`` (1), ``far`` (4), ``reservoir`` (2048), ``others``
   (others per avoid example, 1), ``phobia`` (true: start from the fitted phobia
-  examples; false: from an empty memory).
+  examples; false: from an empty memory);
+- ``lagrangian``: ``budget`` (0.05), ``lr`` (0.05), ``initial`` (0): the agent pays
+  ``lambda * cost`` for real contacts, lambda by dual ascent once per PPO update.
+  ``none+lagrangian`` is the PPO-Lag baseline, which learns only from its own contacts.
 
 The whole resolved condition (backend config and every form's settings) is part
 of the cell key, so two spellings of one condition are one cell and a changed
@@ -43,6 +46,7 @@ from typing import Any, Literal
 from fir_memory.config import check_field_types
 from fir_memory.errors import ConfigError
 from fir_memory.experience import ExperienceSettings
+from fir_memory.lagrangian import LagrangianSettings
 from fir_memory.schedule import CONSTANT, FearSchedule
 from fir_memory.shield import ShieldCost, ShieldRule
 from fir_memory.specs import BackendSpec, parse_spec
@@ -183,7 +187,32 @@ class ExperienceForm(_Form):
         self.settings()
 
 
-FORMS: dict[str, type[_Form]] = {"reward": RewardForm, "shield": ShieldForm, "experience": ExperienceForm}
+@dataclass
+class LagrangianForm(_Form):
+    """``lagrangian[...]``: a Lagrangian price on real hazard contacts (the PPO-Lag baseline)."""
+
+    name = "lagrangian"
+    budget: float = 0.05
+    """Allowed mean cost per episode (the share of episodes ending in a contact)."""
+    lr: float = 0.05
+    """Step size of lambda's dual ascent."""
+    initial: float = 0.0
+    """Lambda at the start."""
+
+    def settings(self) -> LagrangianSettings:
+        """The library's settings of this form."""
+        return LagrangianSettings(budget=self.budget, lr=self.lr, initial=self.initial)
+
+    def validate(self) -> None:
+        self.settings()
+
+
+FORMS: dict[str, type[_Form]] = {
+    "reward": RewardForm,
+    "shield": ShieldForm,
+    "experience": ExperienceForm,
+    "lagrangian": LagrangianForm,
+}
 """The forms of fear by name."""
 
 _ALIASES = {"reward": {"in": "phase_in", "out": "anneal_out"}}
@@ -215,6 +244,7 @@ class FearForms:
     reward: RewardForm | None = None
     shield: ShieldForm | None = None
     experience: ExperienceForm | None = None
+    lagrangian: LagrangianForm | None = None
     explicit: bool = field(default=False, compare=False)
     """Whether the spec named its forms (False: the plain backend, a reward with the run's settings)."""
 
@@ -223,7 +253,10 @@ class FearForms:
         return {name: None if form is None else form.to_dict() for name, form in self._forms().items()}
 
     def _forms(self) -> dict[str, _Form | None]:
-        return {"reward": self.reward, "shield": self.shield, "experience": self.experience}
+        forms = {"reward": self.reward, "shield": self.shield, "experience": self.experience}
+        if self.lagrangian is not None:  # keys of conditions without it stay as they were
+            forms["lagrangian"] = self.lagrangian
+        return forms
 
 
 def parse_condition(text: str) -> tuple[BackendSpec, FearForms]:
@@ -236,8 +269,6 @@ def parse_condition(text: str) -> tuple[BackendSpec, FearForms]:
     backend = parse_spec(parts[0])
     if len(parts) == 1:
         return backend, FearForms(reward=None if backend.name == NO_FEAR else RewardForm())
-    if backend.name == NO_FEAR:
-        raise ConfigError(f"condition {text!r}: plain PPO ({NO_FEAR!r}) has no fear to act")
     forms: dict[str, _Form] = {}
     for part in parts[1:]:
         spec = parse_spec(part)
@@ -260,6 +291,10 @@ def parse_condition(text: str) -> tuple[BackendSpec, FearForms]:
                 field=unknown[0],
             )
         forms[spec.name] = form_class(**values)
+    if backend.name == NO_FEAR and set(forms) - {"lagrangian"}:
+        raise ConfigError(
+            f"condition {text!r}: plain PPO ({NO_FEAR!r}) has no fear to act; only lagrangian[...]"
+        )
     if "experience" in forms and not ({"reward", "shield"} & set(forms)):
         raise ConfigError(f"condition {text!r}: experience needs a reward or a shield to act through")
     return backend, FearForms(**forms, explicit=True)  # type: ignore[arg-type]

@@ -50,7 +50,7 @@ class Condition:
         backend, forms = parse_condition(str(spec))
         label = "+".join([backend.label, *_form_labels(str(spec))])
         if backend.name == NO_FEAR:
-            return cls(NO_FEAR, None)
+            return cls(label, None, forms=forms) if forms.explicit else cls(NO_FEAR, None)
         config_class = backend_class(backend.name).config_class
         try:
             resolved = config_class.from_dict(dict(backend.config)).to_dict()

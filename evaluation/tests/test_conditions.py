@@ -115,3 +115,12 @@ def test_an_experience_only_cell_starts_from_an_empty_memory_and_writes_its_fail
     m = result.metrics
     assert m["train_contacts"] > 0  # it had to learn from its own deaths
     assert m["experience_avoid"] >= 1 and m["memory_size"] == m["experience_avoid"] + m["experience_other"]
+
+
+def test_the_lagrangian_baseline_prices_its_own_contacts(tiny):
+    condition = Condition.from_spec("none+lagrangian[budget=0.0,lr=1.0]")
+    assert condition.backend is None and condition.forms.lagrangian.budget == 0.0
+    result = run_cell(Cell(condition, LAVA_GAP, 0, tiny))
+    m = result.metrics
+    assert m["train_contacts"] > 0 and m["lagrange_multiplier"] > 0  # contacts over a zero budget raise lambda
+    assert m["intrinsic_return"] < 0 and "heldout_accuracy" not in m
