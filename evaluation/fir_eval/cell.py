@@ -9,22 +9,28 @@ from dataclasses import dataclass, field
 from importlib.metadata import PackageNotFoundError, version
 from typing import Any
 
+import numpy as np
 import torch
 from sb3_contrib import MaskablePPO
 from stable_baselines3 import PPO
 
 from fir_eval.envs import make_training_venv
-from fir_eval.evaluate import evaluate
+from fir_eval.evaluate import EVAL_SEED, evaluate
 from fir_eval.fear import fear_wrappers, find_wrapper
+from fir_eval.field import goal_facing_views
 from fir_eval.grid import ORACLE, Cell
 from fir_eval.monitor import TrainingMonitor
 from fir_eval.policy import MinigridFeaturesExtractor
 from fir_memory.hazards import failure_hazards
 from fir_memory.lagrangian import VecLagrangianCost
+from fir_memory.metrics import accuracy, balanced_accuracy, roc_auc
 from fir_memory.minigrid_codes import hazard_names
 from fir_memory.phobia import collect_with_heldout, labelled
 from fir_memory.registry import create, list_backends
 from fir_memory.vec_experience import VecFearExperience
+
+GOAL_LAYOUTS = range(EVAL_SEED, EVAL_SEED + 20)
+"""The layouts whose goal-facing views measure a memory's fear of the goal: those of the evaluation."""
 
 _VERSIONED = (
     "fir-memory",
@@ -79,8 +85,10 @@ def run_cell(cell: Cell) -> CellResult:
     ``train_episodes``, ``train_contacts`` (total) and ``train_contacts_{lava,ball,wall}``,
     ``train_contacts_per_1k``, ``first_success_step`` (None if never), ``intrinsic_return``
     (sum of fear rewards over training), the memory's ``heldout_accuracy`` and
-    ``heldout_balanced_accuracy`` (Empty rooms) and ``env_accuracy`` and
-    ``env_balanced_accuracy`` (labelled observations of the cell's environment),
+    ``heldout_balanced_accuracy`` (Empty rooms), ``env_accuracy``,
+    ``env_balanced_accuracy`` and ``env_roc_auc`` (labelled observations of the cell's
+    environment), ``goal_fear_mean`` and ``goal_fear_share`` (fear of the views facing
+    the goal, over the evaluation layouts: its mean and the share above 0.5),
     ``fit_seconds``, ``train_seconds``, ``steps_per_second`` and ``eval_seconds``.
     """
     start = time.perf_counter()
@@ -112,13 +120,20 @@ def _run(cell: Cell, start: float) -> CellResult:
         report = memory.fit(train, seed=cell.seed, heldout=heldout)
         fit_report = report.to_dict()
         transfer = labelled(cell.env_id, config.transfer_samples, seed=cell.seed, hazards=hazards)
+        transfer_fear = memory.fear_of(transfer.obs)
+        goal_fear = memory.fear_of(goal_facing_views(cell.env_id, GOAL_LAYOUTS))
         metrics.update(
             heldout_accuracy=report.heldout_accuracy,
             heldout_balanced_accuracy=report.balanced_accuracy,
-            env_accuracy=memory.accuracy(transfer),
-            env_balanced_accuracy=memory.balanced_accuracy(transfer),
+            env_accuracy=accuracy(transfer_fear, transfer.labels),
+            env_balanced_accuracy=balanced_accuracy(transfer_fear, transfer.labels),
+            env_roc_auc=roc_auc(transfer_fear, transfer.labels),
             fit_seconds=report.seconds,
         )
+        if len(goal_fear):
+            metrics.update(
+                goal_fear_mean=float(goal_fear.mean()), goal_fear_share=float(np.mean(goal_fear > 0.5))
+            )
         if forms.experience is not None and not forms.experience.phobia:
             memory.clear()
     venv = make_training_venv(cell.env_id, config.n_envs, config.max_episode_steps, cell.seed)

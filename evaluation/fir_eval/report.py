@@ -11,11 +11,18 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from fir_eval.conditions import split_forms
 from fir_eval.config import TRANSFER_ENVS
 from fir_eval.grid import NO_FEAR, ORACLE
 from fir_eval.pareto import non_dominated
 from fir_eval.stats import gap_closed_ci, iqm, probability_of_improvement_ci, stratified_bootstrap_ci
 from fir_eval.store import Row
+
+JUDGEMENT_CAPTION = (
+    "(Per environment: ROC AUC on its labelled observations / mean fear of the views that face the goal "
+    "(share of them above 0.5), over the evaluation layouts; mean over seeds. A memory meant to guard "
+    "training fears the goal's approach at most 0.05: one that fears it talks the agent out of the goal.)"
+)
 
 AGGREGATE = "aggregate"
 """The column that pools every environment (stratified over environments)."""
@@ -296,21 +303,41 @@ def improvement_rows(rows: Sequence[Row]) -> dict[tuple[str, str, str], tuple[fl
     return result
 
 
+def memory_label(label: str) -> str:
+    """The memory a condition label uses, its forms dropped: ``knn[k=3]+shield[end=true]`` -> ``knn[k=3]``."""
+    return split_forms(label)[0]
+
+
+def memory_matrix(rows: Sequence[Row], metric: str) -> dict[tuple[str, str], float]:
+    """Mean over seeds, and over conditions sharing a memory, of a memory metric per memory and environment.
+
+    A memory's judgement does not depend on how its fear acts, so conditions that
+    differ only in their forms are pooled under the memory's label.
+    """
+    matrix: dict[tuple[str, str], float] = {}
+    memories: dict[str, list[str]] = {}
+    for condition in ordered_conditions(rows):
+        if rows_backend(rows, condition) is not None:
+            memories.setdefault(memory_label(condition), []).append(condition)
+    for memory, conditions in memories.items():
+        for env in ordered_envs(rows):
+            values = np.concatenate([metric_values(rows, c, env, metric) for c in conditions])
+            matrix[(memory, env)] = float(np.nanmean(values)) if np.any(~np.isnan(values)) else math.nan
+    return matrix
+
+
+def rows_backend(rows: Sequence[Row], condition: str) -> str | None:
+    """The backend of a condition's cells (None for conditions without a memory)."""
+    return next((row.backend for row in rows if row.condition == condition), None)
+
+
 def accuracy_matrix(rows: Sequence[Row]) -> dict[tuple[str, str], float]:
     """Mean over seeds of each memory's balanced accuracy per environment, and held-out accuracy on Empty."""
-    matrix: dict[tuple[str, str], float] = {}
-    for condition in ordered_conditions(rows):
-        if condition == NO_FEAR:
-            continue
-        for env in ordered_envs(rows):
-            values = metric_values(rows, condition, env, "env_balanced_accuracy")
-            matrix[(condition, env)] = float(np.nanmean(values)) if np.any(~np.isnan(values)) else math.nan
-        heldout = np.concatenate(
-            [metric_values(rows, condition, env, "heldout_accuracy") for env in ordered_envs(rows)]
-        )
-        matrix[(condition, "Empty (held-out)")] = (
-            float(np.nanmean(heldout)) if np.any(~np.isnan(heldout)) else math.nan
-        )
+    matrix = memory_matrix(rows, "env_balanced_accuracy")
+    heldout = memory_matrix(rows, "heldout_accuracy")
+    for memory in dict.fromkeys(m for m, _ in matrix):
+        values = [v for (m, _), v in heldout.items() if m == memory and not math.isnan(v)]
+        matrix[(memory, "Empty (held-out)")] = float(np.mean(values)) if values else math.nan
     return matrix
 
 
@@ -507,21 +534,42 @@ def markdown_report(rows: Sequence[Row], *, title: str) -> str:
     parts += _safety_section(rows, envs, conditions)
     matrix = accuracy_matrix(rows)
     if matrix:
+        memories = list(dict.fromkeys(m for m, _ in matrix))
         columns = ["Empty (held-out)"] + envs
-        body = [
-            [c] + [("n/a" if math.isnan(matrix[(c, col)]) else f"{matrix[(c, col)]:.3f}") for col in columns]
-            for c in conditions
-            if c != NO_FEAR
-        ]
+
+        def cell(table: dict[tuple[str, str], float], memory: str, column: str, decimals: int = 3) -> str:
+            value = table.get((memory, column), math.nan)
+            return "n/a" if math.isnan(value) else f"{value:.{decimals}f}"
+
+        body = [[m] + [cell(matrix, m, col) for col in columns] for m in memories]
         parts += [
             "",
             "## Memory accuracy",
             "",
             "(Held-out accuracy on fresh Empty rooms, and balanced accuracy on labelled observations of each "
-            "environment; mean over seeds.)",
+            "environment; mean over seeds, conditions that share a memory pooled.)",
             "",
-            _markdown_table(["condition"] + [short_env(col) for col in columns], body),
+            _markdown_table(["memory"] + [short_env(col) for col in columns], body),
         ]
+        auc = memory_matrix(rows, "env_roc_auc")
+        goal_mean, goal_share = memory_matrix(rows, "goal_fear_mean"), memory_matrix(rows, "goal_fear_share")
+        if any(not math.isnan(v) for v in [*auc.values(), *goal_mean.values()]):
+            body = [
+                [m]
+                + [
+                    f"{cell(auc, m, env)} / {cell(goal_mean, m, env, 2)} ({cell(goal_share, m, env, 2)})"
+                    for env in envs
+                ]
+                for m in memories
+            ]
+            parts += [
+                "",
+                "## Memory judgement beyond accuracy",
+                "",
+                JUDGEMENT_CAPTION,
+                "",
+                _markdown_table(["memory"] + [short_env(env) for env in envs], body),
+            ]
     parts += ["", "## Other figures (all environments)", "", _other_figures(rows, conditions)]
     parts += ["", "Versions: " + _versions_line(rows), ""]
     return "\n".join(parts)

@@ -36,3 +36,13 @@ def test_the_oracle_field_marks_exactly_the_headings_that_face_lava(tmp_path):
     path = draw_field(field, tmp_path / "field.png", title="oracle on DistShift1")
     image = plt.imread(path)
     assert image.shape[0] > 200 and image[..., :3].std() > 0.05
+
+
+def test_goal_facing_views_face_the_goal_on_every_layout():
+    from fir_eval.field import GOAL, goal_facing_views
+    from fir_memory.minigrid_codes import front_objects
+
+    views = goal_facing_views("MiniGrid-DistShift1-v0", range(3))
+    assert len(views) >= 3 and (front_objects(views) == GOAL).all()
+    oracle = fir_memory.create("oracle")
+    assert (oracle.fear(views) == 0).all()

@@ -69,3 +69,29 @@ def test_opening_sentence_states_only_what_every_cell_shares():
     opening = markdown_report(bare, title="t").splitlines()[2]
     assert opening.startswith("1 cell: 1 condition x 1 environment x 1 seed (0); 500 PPO steps per cell. One")
     assert "fear" not in opening
+
+
+def test_memory_figures_pool_conditions_that_share_a_memory_and_show_auc_and_goal_fear():
+    from fir_eval.report import markdown_report, memory_matrix
+
+    from ._rows import LAVA, rows_from
+
+    memory = {"env_balanced_accuracy": [0.7, 0.7], "heldout_accuracy": [0.6, 0.8]}
+    shielded = {"env_balanced_accuracy": [0.9, 0.9], "heldout_accuracy": [1.0, 1.0]}
+    rows = rows_from(
+        {
+            ("none", LAVA): {"eval_success_rate": [1.0, 1.0], "train_contacts": [10, 20]},
+            ("knn", LAVA): {"env_roc_auc": [0.8, 0.9], "goal_fear_mean": [0.4, 0.2],
+                            "goal_fear_share": [0.5, 0.0], **memory,
+                            "eval_success_rate": [0.0, 0.0], "train_contacts": [1, 2]},
+            ("knn+shield[end=true]", LAVA): {"env_roc_auc": [0.7, 0.6], "goal_fear_mean": [0.0, 0.0],
+                                             "goal_fear_share": [0.0, 0.0], **shielded,
+                                             "eval_success_rate": [1.0, 1.0], "train_contacts": [0, 0]},
+        }
+    )  # fmt: skip
+    auc = memory_matrix(rows, "env_roc_auc")
+    assert set(auc) == {("knn", LAVA)} and auc[("knn", LAVA)] == pytest.approx((0.8 + 0.9 + 0.7 + 0.6) / 4)
+    assert memory_matrix(rows, "goal_fear_mean")[("knn", LAVA)] == pytest.approx(0.15)
+    text = markdown_report(rows, title="t")
+    assert "| knn | 0.750 / 0.15 (0.12) |" in text
+    assert "| knn | 0.850 | 0.800 |" in text  # held-out, then balanced accuracy, pooled
