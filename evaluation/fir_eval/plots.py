@@ -104,9 +104,9 @@ def plot_hazard_curves(rows: Sequence[Row], path: str) -> str:
 def plot_accuracy(rows: Sequence[Row], path: str) -> str:
     """Heatmap of each memory's accuracy: held-out on Empty, balanced on each environment."""
     matrix = accuracy_matrix(rows)
-    conditions = [c for c in ordered_conditions(rows) if c != NO_FEAR]
+    conditions = list(dict.fromkeys(memory for memory, _ in matrix))  # one row per memory
     columns = ["Empty (held-out)"] + ordered_envs(rows)
-    values = np.array([[matrix[(c, col)] for col in columns] for c in conditions])
+    values = np.array([[matrix.get((c, col), math.nan) for col in columns] for c in conditions])
     figure, axis = plt.subplots(figsize=(1.6 * len(columns) + 2.5, 0.55 * len(conditions) + 1.8))
     image = axis.imshow(values, cmap="viridis", vmin=0.5, vmax=1.0, aspect="auto")
     for i in range(values.shape[0]):
