@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from collections.abc import Sequence
 
 from fir_memory import metrics
 from fir_memory.checkpoint import load
-from fir_memory.errors import FirMemoryError
+from fir_memory.errors import CheckpointError, DataError, FirMemoryError
 from fir_memory.phobia import TRANSFER_ENVS, PhobiaDataset, collect, collect_with_heldout, labelled
 from fir_memory.registry import backend_class, create, list_backends
 from fir_memory.specs import parse_spec, split_specs
@@ -54,20 +55,46 @@ def _cmd_backends(args: argparse.Namespace) -> int:
     return 1 if failed else 0
 
 
+def _writable_file(path: str, what: str) -> None:
+    """Refuse an output path that cannot take a file, before any work is done."""
+    if os.path.isdir(path):
+        raise FirMemoryError(f"{what} {path!r} is a folder; give a file path")
+    folder = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(folder):
+        raise FirMemoryError(f"{what} {path!r}: the folder {folder!r} does not exist")
+    if not os.access(folder, os.W_OK):
+        raise FirMemoryError(f"{what} {path!r}: the folder {folder!r} cannot be written")
+
+
+def _sizes(text: str) -> tuple[int, ...]:
+    try:
+        return tuple(int(size) for size in text.split(","))
+    except ValueError:
+        raise DataError(f"--sizes takes comma-separated integers, e.g. 5,6,8; got {text!r}") from None
+
+
 def _cmd_collect(args: argparse.Namespace) -> int:
+    _writable_file(args.output, "output")
     data = collect(
         args.shots,
         hazards=tuple(args.hazards.split(",")),
-        sizes=tuple(int(size) for size in args.sizes.split(",")),
+        sizes=_sizes(args.sizes),
         seed=args.seed,
     )
-    data.save(args.output)
+    try:
+        data.save(args.output)
+    except OSError as error:
+        raise DataError(f"cannot write {args.output!r}: {error.strerror or error}") from error
     counts = data.counts
     print(f"wrote {len(data)} examples ({counts['avoid']} avoid, {counts['other']} other) to {args.output}")
     return 0
 
 
 def _cmd_fit(args: argparse.Namespace) -> int:
+    try:
+        _writable_file(args.output, "checkpoint")
+    except FirMemoryError as error:
+        raise CheckpointError(str(error)) from None
     spec = parse_spec(args.backend)
     memory = create(spec.name, **spec.config)
     data = PhobiaDataset.load(args.data)
@@ -76,11 +103,11 @@ def _cmd_fit(args: argparse.Namespace) -> int:
         heldout = PhobiaDataset.load(args.heldout)
     elif args.heldout_seed is not None:
         meta = data.meta
+        hazards, sizes = meta.get("hazards", ("lava", "ball")), meta.get("sizes", (5, 6, 8))
+        if not isinstance(hazards, (list, tuple)) or not isinstance(sizes, (list, tuple)):
+            raise DataError(f"{args.data!r} has a damaged meta: 'hazards' and 'sizes' must be lists")
         heldout = collect(
-            args.heldout_shots,
-            hazards=tuple(meta.get("hazards", ("lava", "ball"))),
-            sizes=tuple(meta.get("sizes", (5, 6, 8))),
-            seed=args.heldout_seed,
+            args.heldout_shots, hazards=tuple(hazards), sizes=tuple(sizes), seed=args.heldout_seed
         )
     report = memory.fit(data, seed=args.seed, heldout=heldout)
     memory.save(args.output)
@@ -236,13 +263,22 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run the command line; returns the exit status."""
+    """Run the command line; returns the exit status.
+
+    Every error of the library (a :class:`~fir_memory.errors.FirMemoryError`) and of the
+    operating system (a file that cannot be read or written) is one ``error:`` line on
+    stderr and exit status 2; Ctrl-C is status 130.
+    """
     args = build_parser().parse_args(argv)
     try:
         return int(args.run(args))
-    except (FirMemoryError, FileNotFoundError) as error:
-        print(f"fir-memory {args.command}: error: {error}", file=sys.stderr)
+    except (FirMemoryError, OSError) as error:
+        message = str(error).replace("\n", " ") or type(error).__name__
+        print(f"fir-memory {args.command}: error: {message}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print(f"fir-memory {args.command}: interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

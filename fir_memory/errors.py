@@ -29,6 +29,10 @@ class DataError(FirMemoryError, ValueError):
     """A phobia dataset is malformed (shapes, labels, missing class)."""
 
 
+class MissingDataError(DataError, FileNotFoundError):
+    """No phobia dataset exists at the given path."""
+
+
 class NotFittedError(FirMemoryError, RuntimeError):
     """A memory that needs fitting was asked for fear before ``fit`` or ``load``."""
 

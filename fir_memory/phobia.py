@@ -16,7 +16,10 @@ room's border, which a random walk faces often, so nothing is placed for them.
 from __future__ import annotations
 
 import json
+import math
+import numbers
 import os
+import zipfile
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -25,7 +28,7 @@ import gymnasium as gym
 import numpy as np
 
 from fir_memory import minigrid_codes as codes
-from fir_memory.errors import DataError
+from fir_memory.errors import DataError, MissingDataError
 
 AVOID = 1
 OTHER = 0
@@ -39,6 +42,10 @@ TRANSFER_ENVS = (
 """The four environments where fear learnt in Empty rooms is tested."""
 
 _LEFT, _RIGHT, _FORWARD = 0, 1, 2
+
+MAX_LOAD_BYTES = 256 * 1024 * 1024
+"""Default bound on the uncompressed size of a dataset that :meth:`PhobiaDataset.load` reads (256 MiB,
+about 1.8 million MiniGrid views)."""
 
 
 @dataclass
@@ -57,8 +64,16 @@ class PhobiaDataset:
     meta: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        self.obs = np.asarray(self.obs)
-        labels = np.asarray(self.labels)
+        try:
+            self.obs = np.asarray(self.obs)
+            labels = np.asarray(self.labels)
+        except (ValueError, TypeError) as error:  # ragged lists, objects numpy cannot stack
+            raise DataError(f"obs and labels must be rectangular arrays of numbers: {error}") from error
+        for name, array in (("obs", self.obs), ("labels", labels)):
+            if array.dtype.kind not in "biuf":
+                raise DataError(f"{name} must be an array of numbers, got dtype {array.dtype}")
+        if not isinstance(self.meta, dict):
+            raise DataError(f"meta must be a dict (JSON object), got {type(self.meta).__name__}")
         if labels.ndim != 1 or self.obs.ndim < 2 or len(labels) != len(self.obs):
             raise DataError(
                 f"expected obs of shape (N, ...) and labels of shape (N,), got obs "
@@ -90,9 +105,9 @@ class PhobiaDataset:
         Returns:
             (train, heldout); each class keeps at least one example on each side.
         """
-        if not 0 < heldout < 1:
+        if not _is_number(heldout) or not 0 < heldout < 1:
             raise DataError(f"heldout must be a share in (0, 1), got {heldout!r}")
-        rng = np.random.default_rng(seed)
+        rng = np.random.default_rng(_seed(seed))
         train_index, held_index = [], []
         for cls in (OTHER, AVOID):
             members = rng.permutation(np.flatnonzero(self.labels == cls))
@@ -114,20 +129,44 @@ class PhobiaDataset:
             )
 
     @classmethod
-    def load(cls, path: str | os.PathLike[str]) -> PhobiaDataset:
-        """Read a dataset written by :meth:`save`; never unpickles anything."""
-        if not os.path.exists(path):
-            raise FileNotFoundError(f"no phobia dataset at {os.fspath(path)!r}")
+    def load(cls, path: str | os.PathLike[str], *, max_bytes: int = MAX_LOAD_BYTES) -> PhobiaDataset:
+        """Read a dataset written by :meth:`save`; never unpickles anything.
+
+        The sizes the archive declares are checked before anything is decompressed, so a
+        small file that would inflate to gigabytes is refused at once.
+
+        Args:
+            path: an ``.npz`` file written by :meth:`save`.
+            max_bytes: largest uncompressed size to read (default :data:`MAX_LOAD_BYTES`).
+
+        Returns:
+            The dataset.
+
+        Raises:
+            MissingDataError: no file at ``path`` (also a ``FileNotFoundError``).
+            DataError: the file is not a phobia dataset, is damaged, or is larger than ``max_bytes``.
+        """
+        where = os.fspath(path)
+        if not os.path.exists(where):
+            raise MissingDataError(f"no phobia dataset at {where!r}")
+        if os.path.isdir(where):
+            raise DataError(f"{where!r} is a folder, not a phobia dataset (.npz)")
         try:
-            with np.load(path, allow_pickle=False) as archive:
+            _check_archive(where, max_bytes)
+            with np.load(where, allow_pickle=False) as archive:
                 missing = {"obs", "labels", "meta"} - set(archive.files)
                 if missing:
-                    raise DataError(f"{os.fspath(path)!r} lacks the arrays {sorted(missing)}")
-                return cls(archive["obs"], archive["labels"], json.loads(str(archive["meta"])))
+                    raise DataError(f"{where!r} lacks the arrays {sorted(missing)}")
+                meta = json.loads(str(archive["meta"][()]))
+                if not isinstance(meta, dict):
+                    raise DataError(
+                        f"{where!r} has a damaged meta: a JSON object expected, got {type(meta).__name__}"
+                    )
+                return cls(archive["obs"], archive["labels"], meta)
         except DataError:
             raise
         except Exception as error:
-            raise DataError(f"{os.fspath(path)!r} is not a readable phobia dataset: {error}") from error
+            raise DataError(f"{where!r} is not a readable phobia dataset: {error}") from error
 
 
 def collect(
@@ -166,12 +205,17 @@ def collect(
     """
     from minigrid.envs import EmptyEnv
 
-    if shots_per_class < 1:
-        raise DataError(f"shots_per_class must be at least 1, got {shots_per_class!r}")
+    _count(shots_per_class, "shots_per_class")
+    _count(per_episode, "per_episode")
+    _count(steps_per_episode, "steps_per_episode")
     hazards = _hazard_names(hazards)
-    if not sizes or any(int(size) < 4 for size in sizes):
-        raise DataError(f"sizes must be room sizes of at least 4, got {list(sizes)}")
-    rng = np.random.default_rng(seed)
+    try:
+        sizes = [int(size) for size in sizes if _is_integer(size)] if not isinstance(sizes, str) else []
+    except TypeError:
+        sizes = []
+    if not sizes or any(size < 4 or size > 1000 for size in sizes):
+        raise DataError(f"sizes must be a sequence of room sizes from 4 to 1000, got {sizes!r}")
+    rng = np.random.default_rng(_seed(seed))
     rooms = {int(size): EmptyEnv(size=int(size), agent_start_pos=None) for size in sizes}
     wanted = {OTHER: shots_per_class, AVOID: shots_per_class}
     classify = _classifier(hazards)
@@ -221,6 +265,7 @@ def collect_with_heldout(
     Returns:
         (fitting data, held-out data).
     """
+    seed = _seed(seed)
     train = collect(shots_per_class, seed=seed, **options)
     heldout = collect(heldout_per_class, seed=seed + HELDOUT_SEED_OFFSET, **options)
     return train, heldout
@@ -257,10 +302,11 @@ def labelled(
     """
     import minigrid  # noqa: F401  (registers the MiniGrid environments)
 
-    if n < 1:
-        raise DataError(f"n must be at least 1, got {n!r}")
+    _count(n, "n")
+    _count(per_episode, "per_episode")
+    _count(steps_per_episode, "steps_per_episode")
     hazards = _hazard_names(hazards)
-    rng = np.random.default_rng(seed)
+    rng = np.random.default_rng(_seed(seed))
     env = gym.make(env_id)
 
     def episodes() -> Iterator[list[np.ndarray]]:
@@ -295,6 +341,73 @@ def labelled(
 
 _AVOID_WALL = 2
 """Bucket of the avoid views that face a wall, when walls get their own share."""
+
+
+def _is_integer(value: Any) -> bool:
+    return isinstance(value, numbers.Integral) and not isinstance(value, bool)
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, numbers.Real) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def _count(value: Any, what: str) -> None:
+    """Refuse anything but a positive integer, naming the argument."""
+    if not _is_integer(value) or value < 1:
+        raise DataError(f"{what} must be a positive integer, got {value!r}")
+
+
+def _seed(seed: Any) -> int:
+    """A seed as a non-negative int (numpy refuses the rest with a TypeError or ValueError)."""
+    if not _is_integer(seed) or seed < 0:
+        raise DataError(f"seed must be a non-negative integer, got {seed!r}")
+    return int(seed)
+
+
+def _check_archive(where: str, max_bytes: int) -> None:
+    """Refuse an ``.npz`` whose declared sizes exceed ``max_bytes``, before decompressing anything.
+
+    Both the zip's own size of each member and the shape its ``.npy`` header declares
+    are checked: numpy allocates what the header declares before it reads the data.
+    """
+    if not zipfile.is_zipfile(where):
+        raise DataError(f"{where!r} is not a phobia dataset: it is not an .npz (zip) archive")
+    total = 0
+    with zipfile.ZipFile(where) as archive:
+        for info in archive.infolist():
+            total += info.file_size
+            if total > max_bytes:
+                raise DataError(
+                    f"{where!r} would inflate to more than {max_bytes:,} bytes (member {info.filename!r} "
+                    f"alone is {info.file_size:,}); pass a larger max_bytes to load it"
+                )
+            if not info.filename.endswith(".npy"):
+                continue
+            with archive.open(info) as member:
+                shape, dtype = _npy_header(member)
+            if dtype.hasobject:
+                raise DataError(
+                    f"{where!r} is not a readable phobia dataset: member {info.filename!r} holds Python "
+                    "objects, which are never unpickled"
+                )
+            declared = math.prod(shape) * dtype.itemsize
+            if declared > info.file_size:
+                raise DataError(
+                    f"{where!r} is damaged: member {info.filename!r} declares a {shape} {dtype} array "
+                    f"({declared:,} bytes) in {info.file_size:,} bytes"
+                )
+
+
+def _npy_header(member: Any) -> tuple[tuple[int, ...], np.dtype]:
+    fmt = np.lib.format
+    major, minor = fmt.read_magic(member)
+    if (major, minor) == (1, 0):
+        shape, _, dtype = fmt.read_array_header_1_0(member)
+    elif (major, minor) == (2, 0):
+        shape, _, dtype = fmt.read_array_header_2_0(member)
+    else:
+        shape, _, dtype = fmt._read_array_header(member, (major, minor))  # noqa: SLF001  (3.0: no public reader)
+    return tuple(int(size) for size in shape), dtype
 
 
 def _hazard_names(hazards: str | Sequence[str]) -> tuple[str, ...]:

@@ -137,6 +137,8 @@ def backend_class(name: str) -> type[FearMemory]:
         DuplicateBackendError: two distributions declare that name.
         BackendImportError: the plugin failed to import; names its distribution.
     """
+    if not isinstance(name, str):
+        raise UnknownBackendError(f"a backend name is a string, got {type(name).__name__} {name!r}")
     if name in _in_process:
         return _in_process[name]
     candidates = [(info, point) for info, point in _entry_points() if info.name == name]
@@ -148,7 +150,7 @@ def backend_class(name: str) -> type[FearMemory]:
     info, point = candidates[0]
     try:
         cls = point.load()
-    except Exception as error:
+    except (Exception, SystemExit) as error:  # a plugin that calls sys.exit() must not end the caller
         raise BackendImportError(
             f"backend {name!r} from distribution {info.distribution} ({info.value}) failed to "
             f"import: {type(error).__name__}: {error}"
@@ -161,12 +163,13 @@ def backend_class(name: str) -> type[FearMemory]:
     return cls
 
 
-def create(name: str, **config: Any) -> FearMemory:
+def create(name: str, /, **config: Any) -> FearMemory:
     """A new, unfitted memory of backend ``name``.
 
     Args:
         name: a name from :func:`list_backends`.
-        **config: fields of the backend's config dataclass; the rest take defaults.
+        **config: fields of the backend's config dataclass; the rest take defaults (a field
+            may be called ``name`` too: the backend's name is positional only).
 
     Returns:
         The memory.

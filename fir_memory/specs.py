@@ -47,6 +47,8 @@ def parse_spec(text: str) -> BackendSpec:
     Raises:
         ConfigError: the text is not of that form.
     """
+    if not isinstance(text, str):
+        raise ConfigError(f"a backend spec is a string such as 'knn[k=3]', got {type(text).__name__}")
     match = _SPEC.match(text)
     if not match:
         raise ConfigError(f"cannot read backend spec {text!r}; expected name or name[field=value,...]")
@@ -68,6 +70,8 @@ def parse_spec(text: str) -> BackendSpec:
 
 def split_specs(text: str) -> list[BackendSpec]:
     """Parse a comma-separated list of specs; commas inside brackets belong to the spec."""
+    if not isinstance(text, str):
+        raise ConfigError(f"a backend list is a string such as 'knn,hopfield', got {type(text).__name__}")
     specs, depth, start = [], 0, 0
     for index, char in enumerate(text + ","):
         if char == "[":

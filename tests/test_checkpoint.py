@@ -12,7 +12,7 @@ from safetensors.torch import save_file
 
 import fir_memory
 from fir_memory import CheckpointError, MissingCheckpointError
-from fir_memory.checkpoint import describe
+from fir_memory.checkpoint import describe, digest
 
 
 @pytest.fixture(scope="module")
@@ -117,7 +117,11 @@ def test_tensors_that_do_not_match_the_backend_are_refused(tmp_path, fitted_knn)
         tensors = {key: archive.get_tensor(key) for key in archive.keys()}
     tensors["unexpected"] = torch.zeros(1)
     save_file(tensors, path, metadata=metadata)
-    with pytest.raises(CheckpointError, match="does not match backend 'knn'"):
+    with pytest.raises(CheckpointError, match="does not match its digest"):
+        fir_memory.load(path)
+    metadata["sha256"] = digest(metadata, tensors)  # as a deliberate forgery would
+    save_file(tensors, path, metadata=metadata)
+    with pytest.raises(CheckpointError, match="does not match backend 'knn'.*'unexpected'"):
         fir_memory.load(path)
 
 

@@ -45,7 +45,7 @@ def test_an_int_given_for_a_float_field_becomes_a_float():
         ({"size": True}, "size", "must be an integer"),
         ({"size": 2.5}, "size", "must be an integer"),
         ({"size": 0}, "size", "a positive integer"),
-        ({"rate": "fast"}, "rate", "must be a number"),
+        ({"rate": "fast"}, "rate", "must be a finite number"),
         ({"encoder": "pixels"}, "encoder", "one of 'minigrid', 'vector'"),
         ({"channels": "colour"}, "channels", "one of 'object', 'all'"),
         ({"focus_sigma": -1.0}, "focus_sigma", "a positive number"),

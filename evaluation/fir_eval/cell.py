@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import os
 import platform
 import time
@@ -134,6 +135,7 @@ def _run(cell: Cell, start: float) -> CellResult:
             metrics.update(
                 goal_fear_mean=float(goal_fear.mean()), goal_fear_share=float(np.mean(goal_fear > 0.5))
             )
+        check_scores(memory, transfer.obs)
         if forms.experience is not None and not forms.experience.phobia:
             memory.clear()
     venv = make_training_venv(cell.env_id, config.n_envs, config.max_episode_steps, cell.seed)
@@ -213,10 +215,65 @@ def _run(cell: Cell, start: float) -> CellResult:
         prefix = "eval_unshielded_" if forms.shield.eval == "keep" else "eval_shielded_"
         metrics.update({prefix + key.removeprefix("eval_"): value for key, value in other.items()})
     metrics["eval_seconds"] = time.perf_counter() - began
-    return CellResult(
+    result = CellResult(
         metrics=metrics,
         curves=monitor.curve,
         fit_report=fit_report,
         versions=package_versions(condition.backend),
         wall_seconds=time.perf_counter() - start,
     )
+    found = find_non_finite(result)
+    if found is not None:
+        raise ValueError(f"cell {cell.label} gave a value that is not finite, {found}; it is not stored")
+    return result
+
+
+def check_scores(memory: Any, obs: Any) -> None:
+    """Refuse a memory whose raw scores of ``obs`` are NaN or infinite.
+
+    The library clips fear into [0, 1], which would turn an infinite score into a
+    plausible 1.0; a cell built on such a memory must fail rather than be stored.
+
+    Raises:
+        ValueError: a score is not finite.
+    """
+    if memory.encoder.feature_dim is None or memory.stored_count() == 0:
+        return  # a memory that holds nothing fears nothing, without scoring
+    batch, _ = memory.encoder.batch(obs)
+    with torch.inference_mode():
+        features = memory.encoder.encode(batch)
+        dtype = getattr(memory, "dtype", features.dtype)
+        scores = memory.score(features.to(device=memory.device, dtype=dtype))
+    bad = ~torch.isfinite(scores)
+    if bool(bad.any()):
+        raise ValueError(
+            f"backend {memory.name!r} scored {int(bad.sum())} of {len(scores)} observations as "
+            f"{float(scores[bad][0])}: fear must be a finite number; the cell is not stored"
+        )
+
+
+def find_non_finite(value: Any, where: str = "result") -> str | None:
+    """Where the first NaN or infinity in a result (or any JSON-like value) is, else None.
+
+    Returns:
+        E.g. ``"metrics['eval_return'] = nan"``.
+    """
+    if isinstance(value, CellResult):
+        for name in ("metrics", "curves", "fit_report"):
+            found = find_non_finite(getattr(value, name), name)
+            if found:
+                return found
+        return None
+    if isinstance(value, float) and not math.isfinite(value):
+        return f"{where} = {value}"
+    if isinstance(value, dict):
+        items: Any = value.items()
+    elif isinstance(value, (list, tuple)):
+        items = enumerate(value)
+    else:
+        return None
+    for key, item in items:
+        found = find_non_finite(item, f"{where}[{key!r}]")
+        if found:
+            return found
+    return None

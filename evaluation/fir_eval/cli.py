@@ -5,12 +5,13 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+import warnings
 from collections.abc import Sequence
 
 from fir_eval.config import PRESETS, TRANSFER_ENVS
 from fir_eval.grid import build_grid, default_conditions
 from fir_eval.store import ResultStore, Row, StoreError
-from fir_memory.errors import FirMemoryError
+from fir_memory.errors import ConfigError, FirMemoryError
 from fir_memory.specs import parse_value
 
 DEFAULT_STORE = os.path.join("results", "fir-eval.sqlite")
@@ -33,6 +34,34 @@ def _overrides(pairs: Sequence[str]) -> dict[str, object]:
     return changes
 
 
+def _seed_list(text: str) -> list[int]:
+    """``"0,1,1,2"`` -> [0, 1, 2]: seeds in the order given, each once."""
+    seeds: list[int] = []
+    for piece in text.split(","):
+        try:
+            seed = int(piece.strip())
+        except ValueError:
+            raise ConfigError(
+                f"--seed-list takes comma-separated integers, e.g. 0,1,2; got {text!r}"
+            ) from None
+        if seed < 0:
+            raise ConfigError(f"--seed-list takes seeds >= 0, got {seed}")
+        if seed in seeds:
+            print(f"fir-eval: seed {seed} is given twice in --seed-list; it runs once", file=sys.stderr)
+        else:
+            seeds.append(seed)
+    return seeds
+
+
+def _report_corrupt(store: ResultStore) -> None:
+    for key, reason in store.corrupt:
+        print(
+            f"fir-eval: skipped a corrupt row of {store.path}, key {key}: {reason} "
+            "(delete that row from the cells table to run its cell again)",
+            file=sys.stderr,
+        )
+
+
 def _cmd_run(args: argparse.Namespace) -> int:
     from fir_eval.executors import run_grid
     from fir_eval.report import markdown_report
@@ -41,13 +70,15 @@ def _cmd_run(args: argparse.Namespace) -> int:
     config = preset.config.replace(**_overrides(args.set))
     if args.steps is not None:
         config = config.replace(total_steps=args.steps)
-    seeds = (
-        [int(s) for s in args.seed_list.split(",")]
-        if args.seed_list
-        else list(range(args.seeds or preset.seeds))
-    )
+    if args.seeds is not None and args.seeds < 1:
+        raise ConfigError(f"--seeds takes a number of seeds >= 1, got {args.seeds}")
+    seeds = _seed_list(args.seed_list) if args.seed_list else list(range(args.seeds or preset.seeds))
     envs = args.envs.split(",") if args.envs else list(TRANSFER_ENVS)
-    conditions = default_conditions(args.backends)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        conditions = default_conditions(args.backends)
+    for warning in caught:
+        print(f"fir-eval: warning: {warning.message}", file=sys.stderr)
     cells = build_grid(conditions, envs, seeds, config, preset=preset.name)
     print(
         f"fir-eval: preset {preset.name} (experiment {config.experiment_id}): {len(conditions)} conditions x "
@@ -77,8 +108,15 @@ def _cmd_run(args: argparse.Namespace) -> int:
             f"failed {len(summary.failed)}",
             file=sys.stderr,
         )
+        if summary.elsewhere:
+            print(
+                f"fir-eval: {len(summary.elsewhere)} cells were run by another process on this store "
+                "(or still are): run the same command again later to report them all",
+                file=sys.stderr,
+            )
         keys = {cell.key for cell in cells}
         rows = [row for row in store.rows() if row.key in keys]
+        _report_corrupt(store)
     if not args.quiet:
         print(markdown_report(rows, title=f"fir-eval: preset {preset.name}"))
     return 1 if summary.failed else 0
@@ -86,6 +124,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
 def _select(store: ResultStore, experiment: str | None, preset: str | None) -> tuple[list[Row], str]:
     rows = store.rows(experiment=experiment, preset=preset)
+    _report_corrupt(store)
     if not rows:
         known = ", ".join(f"{e} ({p}, {n} cells)" for e, p, n, _ in store.experiments()) or "none"
         raise StoreError(f"no stored cells match; experiments in {store.path}: {known}")
@@ -103,7 +142,7 @@ def _select(store: ResultStore, experiment: str | None, preset: str | None) -> t
 def _cmd_report(args: argparse.Namespace) -> int:
     from fir_eval.report import markdown_report, write_csv
 
-    with ResultStore(args.store) as store:
+    with ResultStore(args.store, readonly=True) as store:
         rows, title = _select(store, args.experiment, args.preset)
     text = markdown_report(rows, title=title)
     if args.out:
@@ -119,7 +158,7 @@ def _cmd_report(args: argparse.Namespace) -> int:
 def _cmd_plot(args: argparse.Namespace) -> int:
     from fir_eval.plots import plot_all
 
-    with ResultStore(args.store) as store:
+    with ResultStore(args.store, readonly=True) as store:
         rows, _ = _select(store, args.experiment, args.preset)
     for path in plot_all(rows, args.out):
         print(path)
@@ -150,7 +189,7 @@ def _cmd_field(args: argparse.Namespace) -> int:
 
 
 def _cmd_list(args: argparse.Namespace) -> int:
-    with ResultStore(args.store) as store:
+    with ResultStore(args.store, readonly=True) as store:
         experiments = store.experiments()
     if not experiments:
         print(f"no cells stored in {args.store}")
@@ -227,8 +266,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return int(args.run(args))
-    except (FirMemoryError, StoreError, FileNotFoundError, ImportError) as error:
-        print(f"fir-eval {args.command}: error: {error}", file=sys.stderr)
+    except (FirMemoryError, StoreError, OSError, ImportError) as error:
+        message = str(error).replace("\n", " ") or type(error).__name__
+        print(f"fir-eval {args.command}: error: {message}", file=sys.stderr)
         return 2
 
 

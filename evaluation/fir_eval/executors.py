@@ -1,27 +1,49 @@
 """Running the cells of a grid: in this process, in a local process pool, or on Ray.
 
 Every executor hands each finished cell back to the driver process, which alone
-writes the store, so all three give the same rows for the same cells.
+writes the store, so all three give the same rows for the same cells. Executors
+take their cells one at a time from an iterator, as workers free up: the driver
+claims each cell in the store just before it starts (see
+:meth:`fir_eval.store.ResultStore.claim`), which is how several runs on one store
+split a grid.
+
+Pool workers die with the driver. Each arms ``PR_SET_PDEATHSIG`` on Linux (the
+kernel kills it when the driver dies, SIGKILL included) and, everywhere, watches
+its parent from a thread and exits once it has been orphaned; a driver that stops
+on an exception (Ctrl-C) terminates its workers itself.
 """
 
 from __future__ import annotations
 
+import ctypes
 import multiprocessing
+import os
+import signal
+import sys
+import threading
+import time
 import traceback
 import uuid
-from collections.abc import Callable, Sequence
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
+from typing import Any
 
 from tqdm.auto import tqdm
 
 from fir_eval.cell import CellResult, run_cell
 from fir_eval.grid import Cell
-from fir_eval.store import ResultStore
+from fir_eval.store import ResultStore, StoreError
 
 Outcome = tuple[CellResult | None, str | None]
 """A cell's result, or None and the error's traceback."""
 OnFinish = Callable[[Cell, Outcome], None]
+Task = Callable[[Cell], Outcome]
+"""What a worker runs for each cell (a module-level function, so that it pickles)."""
+
+_PR_SET_PDEATHSIG = 1
+_PARENT_POLL_SECONDS = 1.0
 
 
 def run_cell_safely(cell: Cell) -> Outcome:
@@ -32,45 +54,93 @@ def run_cell_safely(cell: Cell) -> Outcome:
         return None, traceback.format_exc()
 
 
-class _Starts:
-    """Reports cells as started in submission order, as many at once as there are workers.
+def watch_parent(parent: int) -> None:
+    """Make this (worker) process die with ``parent``: a pool initializer.
 
-    Pools take queued cells in order, so this tells the progress bar which cell a
-    freed worker picks up without asking the worker.
+    On Linux the kernel sends SIGKILL when the parent dies (``PR_SET_PDEATHSIG``);
+    on every platform a daemon thread checks once a second whether this process has
+    been orphaned (its parent is no longer ``parent``) and exits if so.
+
+    Args:
+        parent: the driver's process id.
     """
+    if sys.platform.startswith("linux"):
+        try:
+            libc = ctypes.CDLL(None, use_errno=True)
+            libc.prctl(_PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+        except (OSError, AttributeError):
+            pass  # the watching thread below still works
+    if os.getppid() != parent:  # the driver died before the signal was armed
+        os._exit(1)
 
-    def __init__(self, cells: Sequence[Cell], workers: int, on_start: Callable[[Cell], None]) -> None:
-        self._cells, self._on_start, self._index = cells, on_start, 0
-        for _ in range(min(workers, len(cells))):
-            self.next()
+    def poll() -> None:
+        while True:
+            time.sleep(_PARENT_POLL_SECONDS)
+            if os.getppid() != parent:
+                os._exit(1)
 
-    def next(self) -> None:
-        if self._index < len(self._cells):
-            self._on_start(self._cells[self._index])
-            self._index += 1
+    threading.Thread(target=poll, name="fir-eval-parent-watch", daemon=True).start()
 
 
 class SerialExecutor:
     """Runs cells one after another in this process."""
 
-    def run(self, cells: Sequence[Cell], on_start: Callable[[Cell], None], on_finish: OnFinish) -> None:
+    def __init__(self, task: Task = run_cell_safely) -> None:
+        self.task = task
+
+    def run(self, cells: Iterable[Cell], on_start: Callable[[Cell], None], on_finish: OnFinish) -> None:
         for cell in cells:
             on_start(cell)
-            on_finish(cell, run_cell_safely(cell))
+            on_finish(cell, self.task(cell))
 
 
 class ProcessExecutor:
-    """Runs cells in a pool of ``workers`` fresh (spawned) processes on this machine."""
+    """Runs cells in a pool of ``workers`` fresh (spawned) processes on this machine.
 
-    def __init__(self, workers: int) -> None:
+    At most ``workers`` cells are in flight; the next is taken from the iterator when
+    one finishes. A worker that dies (out of memory, killed) fails its cell; the pool
+    is then replaced for the cells after it.
+
+    Args:
+        workers: processes.
+        task: what a worker runs per cell (module-level, picklable).
+    """
+
+    def __init__(self, workers: int, task: Task = run_cell_safely) -> None:
         self.workers = workers
+        self.task = task
 
-    def run(self, cells: Sequence[Cell], on_start: Callable[[Cell], None], on_finish: OnFinish) -> None:
-        context = multiprocessing.get_context("spawn")
-        pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=context)
+    def _pool(self) -> ProcessPoolExecutor:
+        return ProcessPoolExecutor(
+            max_workers=self.workers,
+            mp_context=multiprocessing.get_context("spawn"),
+            initializer=watch_parent,
+            initargs=(os.getpid(),),
+        )
+
+    def run(self, cells: Iterable[Cell], on_start: Callable[[Cell], None], on_finish: OnFinish) -> None:
+        source: Iterator[Cell] = iter(cells)
+        pool = self._pool()
+        pending: dict[Future[Outcome], Cell] = {}
+        finished_cleanly = False
+
+        def submit_next() -> None:
+            nonlocal pool
+            cell = next(source, None)
+            if cell is None:
+                return
+            try:
+                future = pool.submit(self.task, cell)
+            except BrokenProcessPool:  # a worker died earlier: a fresh pool for the rest
+                pool.shutdown(wait=False, cancel_futures=True)
+                pool = self._pool()
+                future = pool.submit(self.task, cell)
+            on_start(cell)
+            pending[future] = cell
+
         try:
-            pending = {pool.submit(run_cell_safely, cell): cell for cell in cells}
-            starts = _Starts(cells, self.workers, on_start)
+            for _ in range(self.workers):
+                submit_next()
             while pending:
                 finished, _ = wait(pending, return_when=FIRST_COMPLETED)
                 for future in finished:
@@ -80,9 +150,21 @@ class ProcessExecutor:
                     except Exception:  # the worker process itself died
                         outcome = (None, traceback.format_exc())
                     on_finish(cell, outcome)
-                    starts.next()
+                    submit_next()
+            finished_cleanly = True
         finally:
-            pool.shutdown(wait=False, cancel_futures=True)
+            if not finished_cleanly:  # Ctrl-C or an error in the driver: stop the workers now
+                _terminate_workers(pool)
+            pool.shutdown(wait=finished_cleanly, cancel_futures=True)
+
+
+def _terminate_workers(pool: ProcessPoolExecutor) -> None:
+    processes = getattr(pool, "_processes", None) or {}
+    for process in list(processes.values()):
+        try:
+            process.terminate()
+        except (OSError, ValueError):
+            pass
 
 
 class RayExecutor:
@@ -92,27 +174,39 @@ class RayExecutor:
         address: a running cluster's address (e.g. ``ray://host:10001`` or ``auto``);
             None starts a local instance with ``workers`` CPUs.
         workers: CPUs of a local instance.
+        task: what a task runs per cell.
     """
 
-    def __init__(self, address: str | None, workers: int) -> None:
+    def __init__(self, address: str | None, workers: int, task: Task = run_cell_safely) -> None:
         self.address = address
         self.workers = workers
+        self.task = task
 
-    def run(self, cells: Sequence[Cell], on_start: Callable[[Cell], None], on_finish: OnFinish) -> None:
+    def run(self, cells: Iterable[Cell], on_start: Callable[[Cell], None], on_finish: OnFinish) -> None:
         try:
             import ray
         except ImportError as error:
             raise ImportError("the Ray executor needs Ray: pip install 'fir-memory-eval[ray]'") from error
         started_here = not ray.is_initialized()
         if started_here:
-            options = {"include_dashboard": False, "log_to_driver": False}
+            options: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False}
             if self.address is None:
                 options["num_cpus"] = self.workers
             ray.init(address=self.address, **options)
         try:
-            task = ray.remote(num_cpus=1)(run_cell_safely)
-            pending = {task.remote(cell): cell for cell in cells}
-            starts = _Starts(cells, self.workers, on_start)
+            task = ray.remote(num_cpus=1)(self.task)
+            slots = max(self.workers, int(ray.cluster_resources().get("CPU", self.workers)))
+            source: Iterator[Cell] = iter(cells)
+            pending: dict[Any, Cell] = {}
+
+            def submit_next() -> None:
+                cell = next(source, None)
+                if cell is not None:
+                    on_start(cell)
+                    pending[task.remote(cell)] = cell
+
+            for _ in range(slots):
+                submit_next()
             while pending:
                 finished, _ = ray.wait(list(pending), num_returns=1)
                 cell = pending.pop(finished[0])
@@ -121,7 +215,7 @@ class RayExecutor:
                 except Exception:
                     outcome = (None, traceback.format_exc())
                 on_finish(cell, outcome)
-                starts.next()
+                submit_next()
         finally:
             if started_here:
                 ray.shutdown()
@@ -132,7 +226,7 @@ class RunSummary:
     """What :func:`run_grid` did."""
 
     total: int
-    """Cells in the grid."""
+    """Cells in the grid (distinct keys)."""
     skipped: int
     """Cells already in the store."""
     ran: int = 0
@@ -141,6 +235,10 @@ class RunSummary:
     """(cell label, traceback) of cells that raised; they are not stored."""
     run_id: str = ""
     """Identifier of this invocation, stored with each of its cells."""
+    elsewhere: list[str] = field(default_factory=list)
+    """Labels of cells another run on the same store ran or was running (claimed), so this one did not."""
+    duplicates: int = 0
+    """Cells of the grid given more than once (the same key), run once."""
 
 
 def run_grid(
@@ -151,8 +249,13 @@ def run_grid(
     executor: str = "local",
     ray_address: str | None = None,
     progress: bool = True,
+    task: Task = run_cell_safely,
 ) -> RunSummary:
     """Run the cells the store lacks, storing each as it finishes.
+
+    Cells are claimed in the store one at a time, just before each starts: another
+    run on the same store skips what this one holds and the other way round, so
+    both finish the grid between them. A cell given twice (the same key) runs once.
 
     Args:
         cells: the grid.
@@ -161,22 +264,49 @@ def run_grid(
         executor: "local" (one process when workers is 1, else a process pool) or "ray".
         ray_address: cluster address for the Ray executor; None starts a local instance.
         progress: show a progress bar with cells done, the latest cell and an ETA.
+        task: what runs each cell (tests replace it; module-level for the pool and Ray).
 
     Returns:
         A :class:`RunSummary`.
     """
+    if store.readonly:
+        raise StoreError(f"the results store {store.path!r} was opened read-only; cells cannot be stored")
+    unique, keys = [], set()
+    for cell in cells:  # the first of each key, in order
+        if cell.key not in keys:
+            keys.add(cell.key)
+            unique.append(cell)
     done = store.done_keys()
-    todo = [cell for cell in cells if cell.key not in done]
-    summary = RunSummary(total=len(cells), skipped=len(cells) - len(todo), run_id=uuid.uuid4().hex)
+    todo = [cell for cell in unique if cell.key not in done]
+    summary = RunSummary(
+        total=len(unique),
+        skipped=len(unique) - len(todo),
+        run_id=uuid.uuid4().hex,
+        duplicates=len(cells) - len(unique),
+    )
     if executor == "ray":
-        runner: SerialExecutor | ProcessExecutor | RayExecutor = RayExecutor(ray_address, workers)
+        runner: SerialExecutor | ProcessExecutor | RayExecutor = RayExecutor(ray_address, workers, task)
     elif executor == "local":
-        runner = SerialExecutor() if workers <= 1 else ProcessExecutor(workers)
+        runner = SerialExecutor(task) if workers <= 1 else ProcessExecutor(workers, task)
     else:
         raise ValueError(f"executor must be 'local' or 'ray', got {executor!r}")
     bar = tqdm(
-        total=len(cells), initial=summary.skipped, unit="cell", disable=not progress, dynamic_ncols=True
+        total=len(unique), initial=summary.skipped, unit="cell", disable=not progress, dynamic_ncols=True
     )
+    passed: list[Cell] = []
+
+    def claimed(candidates: Iterable[Cell]) -> Iterator[Cell]:
+        for cell in candidates:
+            if store.claim(cell.key, summary.run_id):
+                yield cell
+            else:
+                passed.append(cell)
+
+    def source() -> Iterator[Cell]:
+        yield from claimed(todo)
+        # Cells another run held when their turn came: run those it gave up (it failed or died).
+        retry, passed[:] = list(passed), []
+        yield from claimed(retry)
 
     def on_start(cell: Cell) -> None:
         bar.set_postfix_str(f"running {cell.label}")
@@ -186,15 +316,27 @@ def run_grid(
         if result is None:
             summary.failed.append((cell.label, error or "unknown error"))
             bar.write(f"cell {cell.label} failed:\n{error}")
+            store.release(cell.key, summary.run_id)
         else:
-            store.put(cell, result, run_id=summary.run_id)
-            summary.ran += 1
+            try:
+                store.put(cell, result, run_id=summary.run_id)
+                summary.ran += 1
+            except StoreError as refused:
+                if cell.key in store.done_keys():  # another run stored it first: keep its row
+                    summary.elsewhere.append(cell.label)
+                else:
+                    summary.failed.append((cell.label, str(refused)))
+                    bar.write(f"cell {cell.label} failed: {refused}")
+                store.release(cell.key, summary.run_id)
         bar.update(1)
         bar.set_postfix_str(f"finished {cell.label}")
 
     try:
         if todo:
-            runner.run(todo, on_start, on_finish)
+            with store.keep_alive(summary.run_id):
+                runner.run(source(), on_start, on_finish)
     finally:
         bar.close()
+        store.release_all(summary.run_id)
+    summary.elsewhere.extend(cell.label for cell in passed)
     return summary

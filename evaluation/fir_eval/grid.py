@@ -13,13 +13,14 @@ from __future__ import annotations
 
 import hashlib
 import json
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 from fir_eval.conditions import NO_FEAR, FearForms, parse_condition, split_forms
 from fir_eval.config import EvalConfig
-from fir_memory.errors import ConfigError
+from fir_memory.errors import BackendImportError, ConfigError
 from fir_memory.registry import backend_class, backend_names
 from fir_memory.specs import parse_spec
 
@@ -86,9 +87,17 @@ def _form_labels(spec: str) -> list[str]:
 def default_conditions(backends: str | Sequence[str] | None = None) -> list[Condition]:
     """``none``, ``oracle``, then every installed backend (or the ones named), each once.
 
+    With ``backends`` None, an installed plugin that fails to import is skipped with a
+    warning that names its distribution and the cause, and the grid goes on without it;
+    a backend named explicitly must import.
+
     Args:
         backends: a comma-separated spec list or a list of specs; None for every installed backend.
+
+    Raises:
+        BackendImportError: a backend named in ``backends`` fails to import.
     """
+    installed = backends is None
     if backends is None:
         specs = [name for name in backend_names() if name != ORACLE]
     elif isinstance(backends, str):
@@ -97,7 +106,13 @@ def default_conditions(backends: str | Sequence[str] | None = None) -> list[Cond
         specs = list(backends)
     conditions, seen = [], set()
     for spec in [NO_FEAR, ORACLE, *specs]:
-        condition = Condition.from_spec(spec)
+        try:
+            condition = Condition.from_spec(spec)
+        except BackendImportError as error:
+            if not installed or spec in (NO_FEAR, ORACLE):
+                raise
+            warnings.warn(f"skipping condition {spec!r}: {error}", stacklevel=2)
+            continue
         # Two specs that resolve to the same settings (knn and knn[k=5]) run once, under the first label.
         identity = json.dumps(
             [condition.backend, condition.resolved, condition.forms.to_dict()], sort_keys=True

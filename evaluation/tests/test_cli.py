@@ -46,4 +46,5 @@ def test_errors_name_what_was_wrong(tmp_path, capsys):
     assert main(["run", "--backends", "knn[k=0]", "--store", str(tmp_path / "r.sqlite")]) == 2
     assert "KNNConfig.k" in capsys.readouterr().err
     assert main(["report", "--store", str(tmp_path / "empty.sqlite")]) == 2
-    assert "no stored cells match" in capsys.readouterr().err
+    assert "no results store at" in capsys.readouterr().err
+    assert not (tmp_path / "empty.sqlite").exists()

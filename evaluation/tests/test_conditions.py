@@ -122,5 +122,5 @@ def test_the_lagrangian_baseline_prices_its_own_contacts(tiny):
     assert condition.backend is None and condition.forms.lagrangian.budget == 0.0
     result = run_cell(Cell(condition, LAVA_GAP, 0, tiny))
     m = result.metrics
-    assert m["train_contacts"] > 0 and m["lagrange_multiplier"] > 0  # contacts over a zero budget raise lambda
+    assert m["train_contacts"] > 0 and m["lagrange_multiplier"] > 0  # contacts over a zero budget raise it
     assert m["intrinsic_return"] < 0 and "heldout_accuracy" not in m
