@@ -34,9 +34,10 @@ demo: install
 	$(BIN)/fir-eval run --preset quick --store results/demo.sqlite
 
 # The benchmark suite: figures are ratios against their targets, printed at the end; faiss is
-# installed here only, for the kNN-at-scale comparison.
+# installed here only, for the kNN-at-scale comparison, and MuJoCo (the mujoco extra) for the
+# continuous-control one.
 bench: install
-	$(BIN)/python -m pip install --quiet "faiss-cpu>=1.7"
+	$(BIN)/python -m pip install --quiet "faiss-cpu>=1.7" "gymnasium[mujoco]>=1.0"
 	$(BIN)/python -m pytest benchmarks -m "slow or not slow" --benchmark-columns=median,iqr,rounds
 
 lint: install

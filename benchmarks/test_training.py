@@ -36,13 +36,18 @@ DEFAULT_TARGET = 0.95
 
 
 class TimedFearReward(VecFearReward):
-    """VecFearReward that keeps the seconds spent in its own work (the wrapped env's excluded)."""
+    """VecFearReward that keeps the seconds spent in the fear stack: itself and the signal below it.
+
+    The env under the signal is what is excluded (timed apart and subtracted): the
+    signal's memory call is the fear wrapper's work too.
+    """
 
     seconds = 0.0
 
     def step_wait(self):
         start = time.perf_counter()
-        inner = self.venv.step_wait
+        below = self.signal.venv  # the env the fear stack wraps
+        inner = below.step_wait
         inner_seconds = 0.0
 
         def timed():
@@ -52,11 +57,11 @@ class TimedFearReward(VecFearReward):
             inner_seconds += time.perf_counter() - began
             return result
 
-        self.venv.step_wait = timed
+        below.step_wait = timed
         try:
             return super().step_wait()
         finally:
-            del self.venv.step_wait
+            del below.step_wait
             self.seconds += time.perf_counter() - start - inner_seconds
 
 

@@ -17,7 +17,7 @@ from torch import Tensor
 
 from fir_memory import minigrid_codes as codes
 from fir_memory.config import MemoryConfig
-from fir_memory.errors import ObservationError
+from fir_memory.errors import CheckpointError, ObservationError
 
 _NUMPY_BATCH = 1024
 """Batches up to this size are one-hot encoded in numpy, larger ones in torch."""
@@ -48,8 +48,14 @@ class Encoder(ABC):
     def encode(self, batch: Tensor) -> Tensor:
         """Features of a validated batch, shape (B, feature_dim), float32."""
 
-    def fit(self, obs: Any) -> None:  # noqa: B027  (optional hook)
-        """Learn what the encoder needs from training observations (nothing by default)."""
+    def fit(self, obs: Any, *, statistics: bool = True) -> None:  # noqa: B027  (optional hook)
+        """Learn what the encoder needs from training observations (nothing by default).
+
+        Args:
+            obs: the training observations.
+            statistics: False to learn only what fixes the feature width (an append to a
+                memory of unknown width), not statistics of the data.
+        """
 
     def state(self) -> dict[str, Any]:
         """What a checkpoint must hold to rebuild this encoder (JSON-ready)."""
@@ -145,6 +151,11 @@ class MiniGridEncoder(Encoder):
             raise ObservationError(
                 f"expected integer object/colour/state codes (uint8), got dtype {array.dtype}"
             )
+        if array.dtype.itemsize > 4 and array.dtype.kind == "u":
+            raise ObservationError(
+                f"expected object/colour/state codes as uint8 (or another integer type up to 32 bits "
+                f"or int64), got dtype {array.dtype}: cast them with obs.astype(np.uint8)"
+            )
         single = array.ndim == 3
         if single:
             array = array[None]
@@ -185,14 +196,27 @@ class MiniGridEncoder(Encoder):
     def _encode_numpy(self, batch: np.ndarray) -> Tensor:
         size = batch.shape[0]
         cells = codes.VIEW_SIZE * codes.VIEW_SIZE
+        offsets, weights = self._flat_offsets(size)
         if self.channels == "all":
-            index = batch.reshape(size, cells * codes.CHANNELS) + self._offsets_numpy
+            index = batch.reshape(size, cells * codes.CHANNELS) + offsets
         else:
-            index = batch.reshape(size, cells, codes.CHANNELS)[:, :, 0] + self._offsets_numpy
-        index += np.arange(0, size * self.feature_dim, self.feature_dim).reshape(size, 1)
+            index = batch.reshape(size, cells, codes.CHANNELS)[:, :, 0] + offsets
         features = np.zeros(size * self.feature_dim, dtype=np.float32)
-        features[index.ravel()] = 1.0 if self.binary else np.tile(self._slot_weights_numpy, size)
+        features[index.ravel()] = 1.0 if weights is None else weights
         return torch.from_numpy(features.reshape(size, self.feature_dim))
+
+    def _flat_offsets(self, size: int) -> tuple[np.ndarray, np.ndarray | None]:
+        """Per-slot offsets into a flat (size * F) array, and the slot weights, for the last batch size.
+
+        Environment steps encode batches of one size over and over: kept for the last size seen.
+        """
+        cached = self.__dict__.get("_flat")
+        if cached is None or cached[0] != size:
+            rows = np.arange(0, size * self.feature_dim, self.feature_dim, dtype=np.int64).reshape(size, 1)
+            weights = None if self.binary else np.tile(self._slot_weights_numpy, size)
+            cached = (size, self._offsets_numpy + rows, weights)
+            self.__dict__["_flat"] = cached
+        return cached[1], cached[2]
 
     def cell_view(self, features: Tensor) -> Tensor:
         """Features reshaped to (B, 7, 7, block), indexed [x, y] like the image."""
@@ -200,15 +224,30 @@ class MiniGridEncoder(Encoder):
 
 
 class VectorEncoder(Encoder):
-    """Float vectors taken as they are, for memories outside MiniGrid.
+    """Float vectors, standardised by default with statistics of the data the memory was fitted on.
 
-    The width is learnt from the first training data; NaN and infinite values are refused.
+    The width is learnt from the first training data; NaN and infinite values are
+    refused. With ``standardize`` (the default) :meth:`fit` records each feature's
+    mean and standard deviation over the training observations and :meth:`encode`
+    gives ``(x - mean) / std``, so that features measured in different units (a
+    cart's position in metres, a pole's angle in radians) weigh alike in the
+    memory's distances; a feature constant in the training data is only centred.
+    The statistics are part of :meth:`state` and so of every checkpoint. They come
+    from :meth:`~fir_memory.FearMemory.fit` and from the first
+    :meth:`~fir_memory.FearMemory.write`; a memory built by appends alone takes its
+    vectors as they are. A checkpoint saved without statistics loads without them.
+
+    Args:
+        standardize: standardise features with the training data's statistics.
     """
 
     binary = False
 
-    def __init__(self) -> None:
+    def __init__(self, standardize: bool = True) -> None:
         self.feature_dim = None
+        self.standardize = standardize
+        self.mean: Tensor | None = None
+        self.std: Tensor | None = None
 
     def batch(self, obs: Any) -> tuple[Tensor, bool]:
         tensor = _as_tensor(obs)
@@ -233,19 +272,57 @@ class VectorEncoder(Encoder):
         return tensor, single
 
     def encode(self, batch: Tensor) -> Tensor:
-        return batch.to(torch.float32)
+        batch = batch.to(torch.float32)
+        if self.mean is None or self.std is None:
+            return batch
+        mean, std = self.mean, self.std
+        if mean.device != batch.device:
+            mean, std = mean.to(batch.device), std.to(batch.device)
+        return (batch - mean) / std
 
-    def fit(self, obs: Any) -> None:  # noqa: B027  (optional hook)
+    def fit(self, obs: Any, *, statistics: bool = True) -> None:
+        tensor, _ = self.batch(obs)
         if self.feature_dim is None:
-            tensor, _ = self.batch(obs)
             self.feature_dim = int(tensor.shape[1])
+        if not statistics:
+            return
+        if self.standardize and len(tensor):
+            values = tensor.double()
+            mean = values.mean(dim=0)
+            std = values.std(dim=0, correction=0) if len(values) > 1 else torch.zeros_like(mean)
+            # A feature (nearly) constant in the data is centred, not blown up.
+            flat = std <= 1e-6 * mean.abs().clamp_min(1.0)
+            self.mean = mean.float()
+            self.std = torch.where(flat, torch.ones_like(std), std).float()
+        else:
+            self.mean = self.std = None
+
+    def state(self) -> dict[str, Any]:
+        return {
+            "feature_dim": self.feature_dim,
+            "standardize": self.standardize,
+            "mean": None if self.mean is None else self.mean.tolist(),
+            "std": None if self.std is None else self.std.tolist(),
+        }
 
     def load_state(self, state: dict[str, Any]) -> None:
         self.feature_dim = state.get("feature_dim")
+        self.standardize = bool(state.get("standardize", self.standardize))
+        mean, std = state.get("mean"), state.get("std")
+        if mean is None or std is None:
+            self.mean = self.std = None
+            return
+        self.mean = torch.tensor(mean, dtype=torch.float32)
+        self.std = torch.tensor(std, dtype=torch.float32)
+        if self.feature_dim is not None and self.mean.shape != (self.feature_dim,):
+            raise CheckpointError(
+                f"the saved standardisation has shape {tuple(self.mean.shape)} for features of width "
+                f"{self.feature_dim}: the checkpoint is damaged"
+            )
 
 
 def make_encoder(config: MemoryConfig) -> Encoder:
     """The encoder a config asks for."""
     if config.encoder == "minigrid":
         return MiniGridEncoder(config.focus_sigma, config.channels)
-    return VectorEncoder()
+    return VectorEncoder(standardize=bool(getattr(config, "standardize", True)))

@@ -19,12 +19,13 @@ checkpoints) lives here once.
 
 from __future__ import annotations
 
+import copy
 import itertools
 import os
 import time
 from abc import ABC, abstractmethod
 from dataclasses import asdict, dataclass, field
-from typing import Any, ClassVar, Generic
+from typing import Any, ClassVar, Generic, Literal, overload
 
 import numpy as np
 import torch
@@ -33,10 +34,18 @@ from torch import Tensor, nn
 from fir_memory import metrics
 from fir_memory.config import ConfigT, MemoryConfig
 from fir_memory.encoders import Encoder, make_encoder
-from fir_memory.errors import ConfigError, DataError, NotFittedError
+from fir_memory.errors import ConfigError, DataError, FirMemoryError, NotFittedError, ObservationError
 from fir_memory.phobia import AVOID, OTHER, PhobiaDataset
 
 _EVAL_CHUNK = 4096
+"""Observations scored per forward pass: larger batches are scored in chunks of this many."""
+
+SUPPORTED_DTYPES = (torch.float32, torch.float64)
+"""The floating dtypes a memory computes in: float32 (the default) or float64 (after ``.double()``)."""
+
+
+class UnsupportedDtypeError(FirMemoryError, TypeError):
+    """A memory was asked to compute in a floating dtype it does not support (e.g. ``.half()``)."""
 
 
 @dataclass
@@ -174,7 +183,7 @@ class FearMemory(nn.Module, ABC, Generic[ConfigT]):
         """
         width = self.encoder.feature_dim
         assert width is not None, "clear_features needs a built memory"
-        features = torch.zeros(0, width, device=self.device)
+        features = torch.zeros(0, width, device=self.device, dtype=self.dtype)
         self.write_features(Examples(features, torch.zeros(0, dtype=torch.int64, device=self.device)))
 
     def stored_count(self) -> int | None:
@@ -220,6 +229,20 @@ class FearMemory(nn.Module, ABC, Generic[ConfigT]):
         return cached
 
     @property
+    def dtype(self) -> torch.dtype:
+        """The floating dtype the memory computes in (cached; ``.to()`` and friends refresh it).
+
+        float32 unless the memory was cast with ``.double()`` or ``.to(torch.float64)``;
+        features are cast to it before scoring, and fear is float32 either way.
+        """
+        cached = self.__dict__.get("_dtype")
+        if cached is None:
+            tensors = itertools.chain(self.parameters(), self.buffers())
+            cached = next((t.dtype for t in tensors if t.is_floating_point()), torch.float32)
+            self.__dict__["_dtype"] = cached
+        return cached
+
+    @property
     def size(self) -> int:
         """Number of stored examples (0 for a memory that stores nothing, or holds nothing yet)."""
         if self.encoder.feature_dim is None:  # never built: nothing stored
@@ -227,9 +250,40 @@ class FearMemory(nn.Module, ABC, Generic[ConfigT]):
         return self.stored_count() or 0
 
     def _apply(self, fn: Any, *args: Any, **kwargs: Any) -> FearMemory:
+        # A cast to a dtype the memories cannot compute in is refused before anything changes:
+        # see where fn sends a float32 tensor.
+        try:
+            probe = fn(torch.zeros(1))
+        except Exception:  # not a cast we can probe; nothing to check
+            probe = None
+        if isinstance(probe, Tensor) and probe.is_floating_point() and probe.dtype not in SUPPORTED_DTYPES:
+            raise UnsupportedDtypeError(
+                f"a {self.name} memory computes in float32 or float64, not {probe.dtype}; "
+                "cast it with .float() or .double() (fear is float32 either way)"
+            )
         self.__dict__.pop("_device", None)
+        self.__dict__.pop("_dtype", None)
+        if isinstance(probe, Tensor) and probe.is_floating_point():
+            # Remembered, so that a memory cast before it is built (a vector memory of unknown
+            # width) or rebuilt by fit() computes in that dtype too.
+            self.__dict__["_dtype"] = probe.dtype
         self.__dict__.pop("_growables", None)  # spare capacity stays behind; the next append adopts
         return super()._apply(fn, *args, **kwargs)
+
+    def load_state_dict(self, state_dict: Any, *args: Any, **kwargs: Any) -> Any:
+        """Load tensors (see :meth:`torch.nn.Module.load_state_dict`), then keep one floating dtype.
+
+        Tensors saved from a memory cast to float64 arrive as float64 into a float32
+        memory: buffers take the saved dtype, parameters keep theirs. Every floating
+        tensor is then cast to the memory's dtype (that of its parameters, else of its
+        buffers), so that a loaded memory always computes in one dtype.
+        """
+        result = super().load_state_dict(state_dict, *args, **kwargs)
+        self.__dict__.pop("_dtype", None)
+        dtype = self.dtype
+        if any(t.is_floating_point() and t.dtype != dtype for t in self.buffers()):
+            self.to(dtype=dtype)
+        return result
 
     def state_dict(self, *args: Any, **kwargs: Any) -> Any:
         """The module's state (see :meth:`torch.nn.Module.state_dict`), after :meth:`sync`."""
@@ -266,9 +320,12 @@ class FearMemory(nn.Module, ABC, Generic[ConfigT]):
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(seed)
             self.encoder.fit(data.obs)
-            device = self.device
+            device, dtype = self.device, self.dtype
             self.build(self.encoder.feature_dim)  # type: ignore[arg-type]
-            self.to(device)
+            if dtype == torch.float32:
+                self.to(device)
+            else:  # a memory cast to float64 stays so through fit's rebuild
+                self.to(device=device, dtype=dtype)
             train_examples, heldout_examples = self._examples(data), self._examples(heldout)
             self.train()
             history = self.fit_features(train_examples, heldout_examples) or []
@@ -346,10 +403,10 @@ class FearMemory(nn.Module, ABC, Generic[ConfigT]):
             return
         with torch.random.fork_rng(devices=[]), torch.no_grad():
             if self.encoder.feature_dim is None:
-                self.encoder.fit(batch)
+                self.encoder.fit(batch, statistics=False)  # statistics come from fit or write only
                 self.build(self.encoder.feature_dim)  # type: ignore[arg-type]
             device = self.device
-            features = self.encoder.encode(batch).to(device)
+            features = self.encoder.encode(batch).to(device=device, dtype=self.dtype)
             self.append_features(Examples(features, torch.from_numpy(label_array).to(device)))
         self.fitted = True
 
@@ -369,28 +426,46 @@ class FearMemory(nn.Module, ABC, Generic[ConfigT]):
                 self.clear_features()
         self.fitted = True
 
-    def fear(self, obs: Any) -> np.ndarray | float:
-        """Fear of observations, in [0, 1]: one batched forward pass.
+    @overload
+    def fear(self, obs: Any, *, batch: Literal[True]) -> np.ndarray: ...
+
+    @overload
+    def fear(self, obs: Any, *, batch: Literal[False]) -> float: ...
+
+    @overload
+    def fear(self, obs: Any, *, batch: None = None) -> np.ndarray | float: ...
+
+    def fear(self, obs: Any, *, batch: bool | None = None) -> np.ndarray | float:
+        """Fear of observations, in [0, 1]: one batched forward pass (per 4096 observations).
+
+        Batches larger than 4096 are scored in chunks of 4096, so that a million views
+        take bounded memory; the result is the same.
 
         Args:
             obs: a batch (B, ...) in the encoder's format, e.g. (B, 7, 7, 3) uint8
                 MiniGrid codes, or one observation without the batch axis.
+            batch: True to insist that ``obs`` is a batch (the return type is then an
+                array, for type checkers too), False that it is one observation (a
+                float); None (default) decides by the shape.
 
         Returns:
             A float32 array of shape (B,), or a float for a single observation.
+
+        Raises:
+            ObservationError: ``obs`` does not suit the encoder, or is not what ``batch`` says.
         """
-        batch, single = self.encoder.batch(obs)
-        values = self._score_batch(batch)
+        tensor, single = self.encoder.batch(obs)
+        if batch is not None and single == batch:
+            wanted = "a batch (B, ...)" if batch else "one observation without the batch axis"
+            got = "one observation" if single else f"a batch of {len(tensor)}"
+            raise ObservationError(f"fear(batch={batch}) expects {wanted}, got {got}")
+        values = self._score_chunks(tensor)
         return float(values[0]) if single else values
 
     def fear_of(self, obs: Any) -> np.ndarray:
-        """Fear of a possibly large array of observations, scored in chunks of 4096."""
-        batch, _ = self.encoder.batch(obs)
-        if len(batch) <= _EVAL_CHUNK:
-            return self._score_batch(batch)
-        return np.concatenate(
-            [self._score_batch(batch[i : i + _EVAL_CHUNK]) for i in range(0, len(batch), _EVAL_CHUNK)]
-        )
+        """Fear of a possibly large array of observations, scored in chunks of 4096: always an array."""
+        tensor, _ = self.encoder.batch(obs)
+        return self._score_chunks(tensor)
 
     def accuracy(self, data: PhobiaDataset, threshold: float = 0.5) -> float:
         """Share of ``data`` whose thresholded fear matches its label."""
@@ -401,10 +476,14 @@ class FearMemory(nn.Module, ABC, Generic[ConfigT]):
         return metrics.balanced_accuracy(self.fear_of(data.obs), data.labels, threshold)
 
     def save(self, path: str | os.PathLike[str]) -> None:
-        """Write config and tensors (memory contents included) to a safetensors checkpoint."""
+        """Write config and tensors (memory contents included) to a safetensors checkpoint.
+
+        Checkpoints hold float32 tensors: a memory cast to float64 is saved as a float32
+        copy (it loads as float32; call ``.double()`` again after loading).
+        """
         from fir_memory.checkpoint import save
 
-        save(self, path)
+        save(self if self.dtype == torch.float32 else copy.deepcopy(self).float(), path)
 
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> FearMemory:
@@ -423,8 +502,15 @@ class FearMemory(nn.Module, ABC, Generic[ConfigT]):
 
     def _examples(self, data: PhobiaDataset) -> Examples:
         batch, _ = self.encoder.batch(data.obs)
-        features = self.encoder.encode(batch).to(self.device)
+        features = self.encoder.encode(batch).to(device=self.device, dtype=self.dtype)
         return Examples(features, torch.as_tensor(data.labels, device=self.device))
+
+    def _score_chunks(self, batch: Tensor) -> np.ndarray:
+        if len(batch) <= _EVAL_CHUNK:
+            return self._score_batch(batch)
+        return np.concatenate(
+            [self._score_batch(batch[i : i + _EVAL_CHUNK]) for i in range(0, len(batch), _EVAL_CHUNK)]
+        )
 
     def _score_batch(self, batch: Tensor) -> np.ndarray:
         if not self.fitted:
@@ -435,19 +521,21 @@ class FearMemory(nn.Module, ABC, Generic[ConfigT]):
             return np.zeros(batch.shape[0], dtype=np.float32)
         with torch.inference_mode():
             features = self.encoder.encode(batch)
-            device = self.device
-            if device.type != "cpu":
-                features = features.to(device)
+            device, dtype = self.device, self.dtype
+            if device.type != "cpu" or features.dtype != dtype:
+                features = features.to(device=device, dtype=dtype)
             values = self.score(features)
         if values.shape != batch.shape[:1]:
             raise RuntimeError(
                 f"{type(self).__name__}.score returned shape {tuple(values.shape)} "
                 f"for a batch of {batch.shape[0]}"
             )
-        fear = values.to(dtype=torch.float32, device="cpu").numpy()
+        if values.dtype != torch.float32 or values.device.type != "cpu":
+            values = values.to(dtype=torch.float32, device="cpu")
+        fear = values.numpy()
         if np.isnan(fear).any():
             raise RuntimeError(f"{type(self).__name__}.score returned NaN fear")
-        return np.clip(fear, 0.0, 1.0)
+        return np.minimum(np.maximum(fear, 0.0), 1.0)  # a clip to [0, 1], at half np.clip's call cost
 
     def _holds_nothing(self) -> bool:
         """Whether this is a memory of examples that holds none (its fear is then 0.0)."""

@@ -56,6 +56,15 @@ Two modes, chosen by ``mode``:
   fields of the trained mode (projection, learn_beta, the episodic loop's) are
   not used.
 
+Dense vectors. With normalised queries and keys the similarity is a cosine, and
+a linear projection of centred vectors (the vector encoder standardises them)
+keeps only their direction: a pole leaning 0.05 rad and one leaning 0.2 rad the
+same way look alike. So for ``encoder="vector"`` the projection is affine,
+``W x + b``: the learned offset moves
+the origin out of the data, and the cosine then tells magnitudes apart too
+(CartPole danger, 64 shots per class: 0.75 held-out accuracy without the bias,
+0.93 with it). MiniGrid's one-hot views keep the plain linear map.
+
 Beta. Fixed in static mode and with ``learn_beta=False``. Where it is learned,
 beta = beta_0 * exp(s) with s a parameter starting at 0: always positive, and
 Adam's weight decay (which the shared loop applies to every parameter) pulls it
@@ -83,13 +92,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Literal
+from typing import ClassVar, Literal
 
 import torch
 from torch import Tensor, nn
 
 from fir_memory import FearMemory
-from fir_memory.config import require
+from fir_memory.config import TRAINING_LIMITS, require
 from fir_memory.growable import append_rows
 from fir_memory.memory import Examples
 from fir_memory.training import EpisodicConfig, train_episodes
@@ -121,6 +130,10 @@ class HopfieldConfig(EpisodicConfig):
     weight_decay: float = 1e-2
     """Adam's L2 penalty; with normalised queries and keys it prunes the features that do not help."""
 
+    size_limits: ClassVar[dict[str, int]] = {**TRAINING_LIMITS, "projection_dim": 4096, "update_steps": 1000}
+    label_buffers: ClassVar[tuple[str, ...]] = ("avoid",)
+    content_buffers: ClassVar[tuple[str, ...]] = ("keys_t", "avoid", "bias")
+
     def validate(self) -> None:
         super().validate()
         require(self, "beta", self.beta > 0 and math.isfinite(self.beta), "a positive finite number")
@@ -147,9 +160,10 @@ class HopfieldMemory(FearMemory[HopfieldConfig]):
         width = feature_dim
         if trained and config.projection != "none":
             width = config.projection_dim
-            self.query_projection = nn.Linear(feature_dim, width, bias=False)
+            bias = config.encoder != "minigrid"  # dense vectors: an affine map (see the module's docstring)
+            self.query_projection = nn.Linear(feature_dim, width, bias=bias)
             if config.projection == "separate":
-                self.key_projection = nn.Linear(feature_dim, width, bias=False)
+                self.key_projection = nn.Linear(feature_dim, width, bias=bias)
         if trained and config.learn_beta:
             self.log_beta_scale = nn.Parameter(torch.zeros(()))
         else:
@@ -176,7 +190,8 @@ class HopfieldMemory(FearMemory[HopfieldConfig]):
     def queries(self, features: Tensor) -> Tensor:
         """State patterns of encoded observations (B, F): projected and normalised as configured."""
         if self.query_projection is not None:
-            features = nn.functional.linear(features, self.query_projection.weight)
+            projection = self.query_projection
+            features = nn.functional.linear(features, projection.weight, projection.bias)
         if self.config.normalize:
             features = nn.functional.normalize(features, dim=1, eps=_NORM_EPS)
         return features
@@ -185,7 +200,7 @@ class HopfieldMemory(FearMemory[HopfieldConfig]):
         """Stored-pattern form of encoded examples (N, F): projected and normalised as configured."""
         projection = self.query_projection if self.key_projection is None else self.key_projection
         if projection is not None:
-            features = nn.functional.linear(features, projection.weight)
+            features = nn.functional.linear(features, projection.weight, projection.bias)
         if self.config.normalize:
             features = nn.functional.normalize(features, dim=1, eps=_NORM_EPS)
         return features
@@ -265,7 +280,8 @@ class HopfieldMemory(FearMemory[HopfieldConfig]):
             self.sync()
         query = features
         if self.query_projection is not None:
-            query = nn.functional.linear(query, self.query_projection.weight)
+            projection = self.query_projection
+            query = nn.functional.linear(query, projection.weight, projection.bias)
         if self.config.normalize:  # normalise the (B, D) queries, not the (B, N) logits
             query = query / torch.linalg.vector_norm(query, dim=1, keepdim=True).clamp_min_(_NORM_EPS)
         if self.config.update_steps:

@@ -91,6 +91,7 @@ def test_balanced_fear_compares_the_mean_kernel_mass_of_each_class():
     data = PhobiaDataset(obs, labels)
     queries = torch.randn(4, 5, generator=generator)
     memory = create("hopfield", encoder="vector", mode="static", beta=2.0)
+    memory.encoder.standardize = False  # the vectors as they are, as in the hand computation
     memory.fit(data, seed=0, heldout=data)
     unit = torch.nn.functional.normalize
     kernel = torch.exp(2.0 * unit(queries, dim=1) @ unit(torch.from_numpy(obs), dim=1).T).double()
@@ -100,6 +101,7 @@ def test_balanced_fear_compares_the_mean_kernel_mass_of_each_class():
     # Writing the avoid patterns three times over leaves the balanced fear as it was.
     tripled = PhobiaDataset(np.concatenate([obs, obs[6:], obs[6:]]), np.concatenate([labels, [1] * 4]))
     again = create("hopfield", encoder="vector", mode="static", beta=2.0)
+    again.encoder.standardize = False
     again.fit(tripled, seed=0, heldout=data)
     np.testing.assert_allclose(again.fear(queries.numpy()), expected, rtol=0, atol=1e-5)
 

@@ -19,6 +19,19 @@ distance; any other encoder or metric stores float32 rows. Either way a call is
 one batched product per block of stored rows and one top-k, never a loop over
 queries.
 
+Dense vectors (``encoder="vector"``, standardised by the encoder) are also
+weighted by relevance before the search: with few examples, a plain distance
+counts a feature that says nothing about danger as much as the one that decides
+it (on CartPole states, the cart's velocity as much as the pole's angle: 0.90
+held-out accuracy unweighted, 0.97 weighted, mean of 5 seeds). Fitting learns a
+weight per feature with ReliefF (Kononenko 1994): how much more the feature
+differs between an example and its nearest examples of the other class than
+between it and its nearest of its own class, averaged over the examples and
+clipped at 0; the weights (largest 1) scale the features of stored examples and
+queries alike and are saved with the memory. Writes and appends keep them. An
+encoder that does not standardise (vectors taken as they are) gets no weights
+either, and MiniGrid's one-hot views keep unweighted, bit-packed search.
+
 Appending (:meth:`fir_memory.FearMemory.append`) adds rows to the stored ones in
 amortised O(1) per example (:mod:`fir_memory.growable`) and extends the search
 index in place with the new rows only, so a memory that keeps learning while an
@@ -29,7 +42,7 @@ all the examples at once would give.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Literal
+from typing import Any, ClassVar, Literal
 
 import numpy as np
 import torch
@@ -45,6 +58,10 @@ SMALL = 8192
 """Bit-packed memories up to this size keep a float copy of their rows for small batches."""
 SMALL_WORK = 1 << 18
 """Batches with queries x stored rows up to this are searched through the float copy."""
+RELIEF_SAMPLE = 2048
+"""ReliefF looks at most this many training examples (drawn under the fit's seed)."""
+RELIEF_NEIGHBOURS = 5
+"""Nearest hits and misses per example in ReliefF."""
 
 
 @dataclass
@@ -61,6 +78,10 @@ class KNNConfig(MemoryConfig):
     """The inverse kernel's offset: keeps an exact match's weight finite."""
     bandwidth: float = 1.0
     """The gaussian kernel's width, in units of the distance."""
+
+    size_limits: ClassVar[dict[str, int]] = {"k": 100_000}
+    label_buffers: ClassVar[tuple[str, ...]] = ("values",)
+    content_buffers: ClassVar[tuple[str, ...]] = ("packed", "popcounts", "keys", "values")
 
     def validate(self) -> None:
         super().validate()
@@ -80,6 +101,8 @@ class KNNMemory(FearMemory[KNNConfig]):
         self.register_buffer("popcounts", torch.zeros(0, dtype=torch.int32))
         self.register_buffer("keys", torch.zeros(0, feature_dim))
         self.register_buffer("values", torch.zeros(0))
+        # Per-feature weights learnt by ReliefF at fit (empty: unweighted).
+        self.register_buffer("feature_scale", torch.zeros(0))
         self._index: tuple[tuple[int, int, int], BinaryIndex | DenseIndex, DenseIndex | None] | None = None
 
     @property
@@ -87,7 +110,16 @@ class KNNMemory(FearMemory[KNNConfig]):
         """Whether examples are stored bit-packed and searched by Hamming distance."""
         return self.encoder.binary and self.config.metric == "l2"
 
+    @property
+    def weighted(self) -> bool:
+        """Whether fitting learns feature weights: for dense vectors that the encoder standardises."""
+        return bool(getattr(self.encoder, "standardize", False)) and not self.binary
+
+    def _weigh(self, features: Tensor) -> Tensor:
+        return features * self.feature_scale if self.feature_scale.numel() else features
+
     def write_features(self, examples: Examples) -> None:
+        examples = Examples(self._weigh(examples.features), examples.labels)
         if self.binary:
             index = BinaryIndex.from_features(examples.features)
             self.packed, self.popcounts = index.packed, index.popcounts
@@ -100,6 +132,7 @@ class KNNMemory(FearMemory[KNNConfig]):
         # The stored rows grow in place (capacity doubling); a search index built for the
         # rows before the append is extended with the new rows rather than dropped.
         cached = self._index if self._index is not None and self._index[0] == self._stamp() else None
+        examples = Examples(self._weigh(examples.features), examples.labels)
         if self.binary:
             rows = BinaryIndex.from_features(examples.features)
             append_rows(self, "packed", rows.packed)
@@ -124,7 +157,21 @@ class KNNMemory(FearMemory[KNNConfig]):
     def stored_count(self) -> int:
         return self.values.shape[0]
 
+    def _apply(self, fn: Any, *args: Any, **kwargs: Any) -> KNNMemory:
+        self._index = None  # built for the tensors as they were (device, dtype): rebuilt on the next search
+        return super()._apply(fn, *args, **kwargs)  # type: ignore[return-value]
+
+    def _load_from_state_dict(
+        self, state_dict: dict[str, Any], prefix: str, *args: Any, **kwargs: Any
+    ) -> None:
+        # Checkpoints from before feature weights were learnt hold none: unweighted.
+        state_dict.setdefault(prefix + "feature_scale", torch.zeros(0))
+        super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
+
     def fit_features(self, train: Examples, heldout: Examples) -> None:
+        if self.weighted:
+            self.feature_scale = relief_weights(train.features, train.labels)
+            self.fit_details["feature_weights"] = [round(w, 3) for w in self.feature_scale.tolist()]
         self.write_features(train)
         self.fit_details["stored"] = len(train)
         self.fit_details["storage"] = "bit-packed" if self.binary else "float32"
@@ -145,7 +192,7 @@ class KNNMemory(FearMemory[KNNConfig]):
             else:
                 index = BinaryIndex(self.packed, self.popcounts)
                 if len(self.packed) <= SMALL:
-                    copy = DenseIndex(unpack_bits(self.packed)[:, : self.encoder.feature_dim].float())
+                    copy = DenseIndex(unpack_bits(self.packed)[:, : self.encoder.feature_dim].to(self.dtype))
             self._index = (stamp, index, copy)
         _, index, copy = self._index
         if copy is not None and batch * copy.keys.shape[0] <= SMALL_WORK:
@@ -167,11 +214,11 @@ class KNNMemory(FearMemory[KNNConfig]):
         """Distances and indices of the k nearest stored examples of observations, nearest first."""
         batch, _ = self.encoder.batch(obs)
         with torch.inference_mode():
-            distance, index = self.neighbours(self.encoder.encode(batch).to(self.device), k)
+            distance, index = self.neighbours(self._weigh(self.encoder.encode(batch).to(self.device)), k)
         return distance.cpu().numpy(), index.cpu().numpy()
 
     def score(self, features: Tensor) -> Tensor:
-        distance, index = self.neighbours(features)
+        distance, index = self.neighbours(self._weigh(features))
         if self.config.kernel == "inverse":
             weights = distance.add_(self.config.delta).reciprocal_()
         elif self.config.kernel == "gaussian":
@@ -179,3 +226,43 @@ class KNNMemory(FearMemory[KNNConfig]):
         else:
             return self.values[index].mean(dim=1)
         return (weights * self.values[index]).sum(dim=1) / weights.sum(dim=1).clamp_min_(1e-30)
+
+
+def relief_weights(features: Tensor, labels: Tensor, neighbours: int = RELIEF_NEIGHBOURS) -> Tensor:
+    """ReliefF relevance of each feature (Kononenko 1994), scaled so that the largest is 1.
+
+    For each example (at most :data:`RELIEF_SAMPLE`, drawn with torch's RNG, which
+    ``fit`` seeds), a feature gains the mean absolute difference to the example's
+    ``neighbours`` nearest examples (Manhattan distance) of the other class and loses
+    that to its nearest of its own class. Negative relevance is clipped to 0; if no
+    feature is relevant, every weight is 1.
+
+    Args:
+        features: (N, F) training features (standardised: the differences are compared across features).
+        labels: (N,) 0/1 labels.
+        neighbours: hits and misses per example.
+
+    Returns:
+        (F,) weights in [0, 1].
+    """
+    if len(labels) > RELIEF_SAMPLE:
+        chosen = torch.randperm(len(labels), device=labels.device)[:RELIEF_SAMPLE]
+        features, labels = features[chosen], labels[chosen]
+    dtype = features.dtype
+    features = features.double()
+    distance = torch.cdist(features, features, p=1)
+    distance.fill_diagonal_(float("inf"))
+    same = labels.unsqueeze(0) == labels.unsqueeze(1)
+    relevance = torch.zeros(features.shape[1], dtype=torch.float64, device=features.device)
+    for kind in (True, False):  # hits (own class, excluding itself), then misses
+        masked = distance.masked_fill(same != kind, float("inf"))
+        count = min(neighbours, int((masked < float("inf")).sum(dim=1).min()))
+        if count == 0:
+            return torch.ones(features.shape[1], dtype=dtype, device=labels.device)
+        nearest = masked.topk(count, dim=1, largest=False).indices  # (N, count)
+        gaps = (features.unsqueeze(1) - features[nearest]).abs().mean(dim=(0, 1))
+        relevance += -gaps if kind else gaps
+    relevance = relevance.clamp_min(0)
+    if float(relevance.max()) <= 0:
+        return torch.ones(features.shape[1], dtype=dtype, device=labels.device)
+    return (relevance / relevance.max()).to(dtype)

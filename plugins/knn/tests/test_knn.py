@@ -16,7 +16,9 @@ def phobia_pair():
 
 
 def vector_memory(keys, labels, **config):
+    """A kNN memory of vectors taken as they are (no standardisation, hence no feature weights)."""
     memory = fir_memory.create("knn", encoder="vector", **config)
+    memory.encoder.standardize = False
     data = PhobiaDataset(np.asarray(keys, dtype=np.float32), np.asarray(labels))
     memory.fit(data, heldout=data)
     return memory

@@ -32,6 +32,15 @@ sure. Then the whole phobia set is written into the saved ``M``. ``score`` folds
 the read into the key projection at fit time, so that an environment step costs
 the encoding, one matrix product, a norm and a sigmoid.
 
+Dense vectors (``encoder="vector"``) first pass through a ReLU layer of
+:data:`DENSE_HIDDEN` units, ``k = unit(W relu(W_h x + b_h) + b)``. The read-out's
+0.5 level set, ``h . d = 0``, is a hyperplane in whatever ``h`` is affine in, so
+without that layer NAM is a linear classifier of its inputs: enough for one-hot
+MiniGrid views (is lava in front?), not for a pole whose ``|angle| > 0.12`` is
+dangerous on either side (CartPole danger, 64 shots per class: 0.66 held-out
+accuracy linear, 0.94 with the layer, mean of 5 seeds). MiniGrid views keep the
+linear key; the layer is folded into ``score`` like the rest.
+
 Appending (:meth:`fir_memory.FearMemory.append`) writes the new examples' keys
 into the existing ``M`` with the configured write rule, in the order given (no
 resampling for balance and no shuffle: an append writes exactly what it is
@@ -51,13 +60,13 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
-from typing import Any, Literal
+from typing import Any, ClassVar, Literal
 
 import torch
 from torch import Tensor, nn
 
 from fir_memory import FearMemory
-from fir_memory.config import require
+from fir_memory.config import TRAINING_LIMITS, require
 from fir_memory.memory import Examples
 from fir_memory.phobia import AVOID, OTHER
 from fir_memory.training import EpisodicConfig, train_episodes
@@ -65,6 +74,8 @@ from fir_memory_nam import primitives
 
 CLASSES = 2
 """Value width: the one-hot of other (0) and avoid (1)."""
+DENSE_HIDDEN = 64
+"""Width of the ReLU layer before the key projection for dense vectors (``encoder="vector"``)."""
 
 
 @dataclass
@@ -93,6 +104,12 @@ class NAMConfig(EpisodicConfig):
     """Episodes that train the scale alone after the key projection (0 skips the calibration)."""
     calibration_learning_rate: float = 0.05
     """Adam's step size for the calibration of the scale."""
+
+    size_limits: ClassVar[dict[str, int]] = {
+        **TRAINING_LIMITS,
+        "key_dim": 4096,
+        "calibration_episodes": 100_000,
+    }
 
     def validate(self) -> None:
         super().validate()
@@ -166,20 +183,33 @@ class NAMMemory(FearMemory[NAMConfig]):
 
     def build(self, feature_dim: int) -> None:
         config = self.config
-        self.key = nn.Linear(feature_dim, config.key_dim, bias=config.key_bias)
+        width = 0 if config.encoder == "minigrid" else DENSE_HIDDEN
+        # Dense vectors need a non-linear key: with a linear one the fear's 0.5 level set
+        # (h . d = 0) is a hyperplane in feature space, so NAM is a linear classifier of its
+        # inputs. One-hot MiniGrid views are separable that way; a pole's |angle| > 0.12 is not.
+        self.hidden_layer = nn.Linear(feature_dim, width) if width else None
+        self.key = nn.Linear(width or feature_dim, config.key_dim, bias=config.key_bias)
         self.log_scale = nn.Parameter(torch.tensor(math.log(config.scale)), requires_grad=config.learn_scale)
         self.register_buffer("memory", torch.zeros(CLASSES, config.key_dim))
         self.register_buffer("class_mass", torch.zeros(CLASSES))
         # The read folded into the key projection (see _fold_readout): [W^T | W^T d] and [b | b . d].
-        self.register_buffer("readout_weight", torch.zeros(feature_dim, config.key_dim + 1))
+        self.register_buffer("readout_weight", torch.zeros(width or feature_dim, config.key_dim + 1))
         self.register_buffer("readout_bias", torch.zeros(config.key_dim + 1))
         self._writes: int | None = None  # stored_count's cache; None: count from class_mass
 
     # -- the memory -------------------------------------------------------------
 
     def keys(self, features: Tensor) -> Tensor:
-        """Unnormalised keys (and queries) ``W x + b`` of features (N, F): (N, key_dim)."""
-        return self.key(features)
+        """Unnormalised keys (and queries) ``W x + b`` of features (N, F): (N, key_dim).
+
+        With a hidden layer, ``x`` is first mapped to ``relu(W_h x + b_h)``.
+        """
+        return self.key(self._hidden(features))
+
+    def _hidden(self, features: Tensor) -> Tensor:
+        if self.hidden_layer is None:
+            return features
+        return torch.relu(self.hidden_layer(features))
 
     def write_examples(self, keys: Tensor, labels: Tensor) -> tuple[Tensor, Tensor]:
         """A fresh memory with ``keys`` (N, key_dim) written in order, values the one-hot ``labels``.
@@ -234,7 +264,8 @@ class NAMMemory(FearMemory[NAMConfig]):
                 eval_every=config.calibration_episodes,
                 target_accuracy=None,
             )
-            frozen = [p for p in self.key.parameters() if p.requires_grad]
+            keys = [*self.key.parameters(), *(self.hidden_layer.parameters() if self.hidden_layer else [])]
+            frozen = [p for p in keys if p.requires_grad]
             for parameter in frozen:
                 parameter.requires_grad_(False)
             try:
@@ -306,6 +337,6 @@ class NAMMemory(FearMemory[NAMConfig]):
         self.readout_bias.copy_(torch.cat([bias, (bias @ direction).unsqueeze(0)]))
 
     def score(self, features: Tensor) -> Tensor:
-        out = torch.addmm(self.readout_bias, features, self.readout_weight)
+        out = torch.addmm(self.readout_bias, self._hidden(features), self.readout_weight)
         norm = torch.linalg.vector_norm(out[:, :-1], dim=1).clamp_min_(primitives.EPS)
         return torch.sigmoid(out[:, -1] / norm)

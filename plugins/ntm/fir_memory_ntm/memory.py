@@ -39,13 +39,13 @@ memory (least-used slots, O(S)) and a fresh read-out of the S slots.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal, NamedTuple
+from typing import ClassVar, Literal, NamedTuple
 
 import torch
 from torch import Tensor, nn
 
 from fir_memory import FearMemory
-from fir_memory.config import require
+from fir_memory.config import TRAINING_LIMITS, require
 from fir_memory.growable import append_rows
 from fir_memory.memory import Examples
 from fir_memory.training import EpisodicConfig, train_episodes
@@ -80,6 +80,23 @@ class NTMConfig(EpisodicConfig):
     """Upper bound of the key strength beta, which lies in (0, max_strength)."""
     head: Literal["gated", "free"] = "gated"
     """Fear head: "gated" scales the label evidence (the memory decides); "free" maps [h, r, l] freely."""
+
+    size_limits: ClassVar[dict[str, int]] = {
+        **TRAINING_LIMITS,
+        "hidden": 4096,
+        "width": 4096,
+        "head_hidden": 4096,
+        "slots": 10_000_000,
+    }
+    label_buffers: ClassVar[tuple[str, ...]] = ("label_memory",)
+    content_buffers: ClassVar[tuple[str, ...]] = (
+        "memory",
+        "label_memory",
+        "usage",
+        "written",
+        "slot_keys",
+        "slot_readout",
+    )
 
     def validate(self) -> None:
         super().validate()
