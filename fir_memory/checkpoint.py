@@ -104,6 +104,11 @@ def save(memory: FearMemory, path: str | os.PathLike[str]) -> None:
         raise CheckpointError(
             f"cannot save a checkpoint to {where!r}: the folder {directory!r} does not exist"
         )
+    if not memory.fitted:
+        raise CheckpointError(
+            f"cannot save this {name} memory to {where!r}: it is not fitted, so the checkpoint could "
+            "not be used; call fit(), write() or append() first"
+        )
     metadata = {
         "format": FORMAT,
         "format_version": str(FORMAT_VERSION),

@@ -167,7 +167,8 @@ def create(name: str, /, **config: Any) -> FearMemory:
     """A new, unfitted memory of backend ``name``.
 
     Args:
-        name: a name from :func:`list_backends`.
+        name: a name from :func:`list_backends`, or a backend spec such as
+            ``"knn[focus_sigma=1.0]"`` (its fields, then ``config``, which wins).
         **config: fields of the backend's config dataclass; the rest take defaults (a field
             may be called ``name`` too: the backend's name is positional only).
 
@@ -177,6 +178,11 @@ def create(name: str, /, **config: Any) -> FearMemory:
     Raises:
         ConfigError: a field is unknown or has a bad value; the error names it.
     """
+    if isinstance(name, str) and "[" in name:
+        from fir_memory.specs import parse_spec
+
+        spec = parse_spec(name)
+        name, config = spec.name, {**spec.config, **config}
     cls = backend_class(name)
     try:
         settings = cls.config_class.from_dict(config)

@@ -34,13 +34,6 @@ def test_a_reloaded_memory_gives_identical_fear(tmp_path, fitted_knn, phobia_pai
     assert describe(path)["config"]["focus_sigma"] == 1.5
 
 
-def test_an_unfitted_memory_reloads_unfitted(tmp_path):
-    path = tmp_path / "fresh.safetensors"
-    fir_memory.create("knn").save(path)
-    with pytest.raises(fir_memory.NotFittedError):
-        fir_memory.load(path).fear(np.ones((7, 7, 3), dtype=np.uint8))
-
-
 def test_a_missing_checkpoint_is_named(tmp_path):
     with pytest.raises(MissingCheckpointError, match="no checkpoint file at"):
         fir_memory.load(tmp_path / "nothing.safetensors")

@@ -434,6 +434,7 @@ def test_5_ragged_lists_seeds_and_counts_of_the_wrong_type_are_data_errors():
 
 def test_5_saving_to_a_folder_or_a_missing_folder_is_a_checkpoint_error(tmp_path):
     memory = fir_memory.create("knn")
+    memory.clear()  # fitted, so that only the path is wrong
     with pytest.raises(CheckpointError, match="is a folder"):
         memory.save(tmp_path)
     with pytest.raises(CheckpointError, match="does not exist"):

@@ -17,7 +17,8 @@ def test_the_training_example_runs():
     namespace: dict = {}
     block = block.replace("total_timesteps=20_000", "total_timesteps=64")
     block = block.replace(
-        "n_steps=250, batch_size=200, seed=0, verbose=0)", "n_steps=8, batch_size=64, n_epochs=1, seed=0, verbose=0)"
+        "n_steps=250, batch_size=200, seed=0, verbose=0)",
+        "n_steps=8, batch_size=64, n_epochs=1, seed=0, verbose=0)",
     )
     exec(block, namespace)
     assert namespace["model"].num_timesteps >= 64
