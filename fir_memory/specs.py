@@ -68,24 +68,35 @@ def parse_spec(text: str) -> BackendSpec:
     return BackendSpec(name, config)
 
 
-def split_specs(text: str) -> list[BackendSpec]:
-    """Parse a comma-separated list of specs; commas inside brackets belong to the spec."""
-    if not isinstance(text, str):
-        raise ConfigError(f"a backend list is a string such as 'knn,hopfield', got {type(text).__name__}")
-    specs, depth, start = [], 0, 0
-    for index, char in enumerate(text + ","):
+def split_outside_brackets(text: str, separator: str) -> list[str] | None:
+    """Split ``text`` at each ``separator`` outside square brackets, pieces stripped.
+
+    Returns:
+        The pieces (empty ones included), or None when the brackets do not balance.
+    """
+    pieces, depth, start = [], 0, 0
+    for index, char in enumerate(text):
         if char == "[":
             depth += 1
         elif char == "]":
             depth -= 1
-        elif char == "," and depth == 0:
-            piece = text[start:index].strip()
-            if piece:
-                specs.append(parse_spec(piece))
+        elif char == separator and depth == 0:
+            pieces.append(text[start:index].strip())
             start = index + 1
-    if depth != 0:
+        if depth < 0:
+            return None
+    pieces.append(text[start:].strip())
+    return pieces if depth == 0 else None
+
+
+def split_specs(text: str) -> list[BackendSpec]:
+    """Parse a comma-separated list of specs; commas inside brackets belong to the spec."""
+    if not isinstance(text, str):
+        raise ConfigError(f"a backend list is a string such as 'knn,hopfield', got {type(text).__name__}")
+    pieces = split_outside_brackets(text, ",")
+    if pieces is None:
         raise ConfigError(f"unbalanced brackets in backend list {text!r}")
-    return specs
+    return [parse_spec(piece) for piece in pieces if piece]
 
 
 def parse_value(raw: str) -> Any:

@@ -49,7 +49,7 @@ from fir_memory.experience import ExperienceSettings
 from fir_memory.lagrangian import LagrangianSettings
 from fir_memory.schedule import CONSTANT, FearSchedule
 from fir_memory.shield import ShieldCost, ShieldRule
-from fir_memory.specs import BackendSpec, parse_spec
+from fir_memory.specs import BackendSpec, parse_spec, split_outside_brackets
 
 NO_FEAR = "none"
 """The condition without a memory: plain PPO."""
@@ -220,17 +220,8 @@ _ALIASES = {"reward": {"in": "phase_in", "out": "anneal_out"}}
 
 def split_forms(text: str) -> list[str]:
     """Split a condition at the ``+`` signs outside brackets."""
-    parts, depth, start = [], 0, 0
-    for index, char in enumerate(text):
-        if char == "[":
-            depth += 1
-        elif char == "]":
-            depth -= 1
-        elif char == "+" and depth == 0:
-            parts.append(text[start:index].strip())
-            start = index + 1
-    parts.append(text[start:].strip())
-    if depth != 0 or any(not part for part in parts):
+    parts = split_outside_brackets(text, "+")
+    if parts is None or any(not part for part in parts):
         raise ConfigError(
             f"cannot read condition {text!r}; expected BACKEND+FORM[...]+..., e.g. knn+shield[cost=0.01]"
         )

@@ -22,7 +22,7 @@ from fir_eval.conditions import NO_FEAR, FearForms, parse_condition, split_forms
 from fir_eval.config import EvalConfig
 from fir_memory.errors import BackendImportError, ConfigError
 from fir_memory.registry import backend_class, backend_names
-from fir_memory.specs import parse_spec
+from fir_memory.specs import parse_spec, split_outside_brackets
 
 __all__ = ["NO_FEAR", "ORACLE", "Cell", "Condition", "build_grid", "default_conditions"]
 
@@ -175,17 +175,7 @@ def build_grid(
 
 def _split_conditions(text: str) -> list[str]:
     """A comma-separated list of condition specs; commas inside brackets belong to the spec."""
-    pieces, depth, start = [], 0, 0
-    for index, char in enumerate(text + ","):
-        if char == "[":
-            depth += 1
-        elif char == "]":
-            depth -= 1
-        elif char == "," and depth == 0:
-            piece = text[start:index].strip()
-            if piece:
-                pieces.append(piece)
-            start = index + 1
-    if depth != 0:
+    pieces = split_outside_brackets(text, ",")
+    if pieces is None:
         raise ConfigError(f"unbalanced brackets in condition list {text!r}")
-    return pieces
+    return [piece for piece in pieces if piece]
