@@ -67,13 +67,19 @@ class Encoder(ABC):
 
 def _as_array(obs: Any) -> np.ndarray:
     if isinstance(obs, (list, tuple)):
-        obs = np.asarray(obs)
+        try:
+            obs = np.asarray(obs)
+        except ValueError as error:  # ragged nesting
+            raise ObservationError(
+                f"expected observations of one shape (a regular nested list or an array), "
+                f"got a ragged list: {error}"
+            ) from None
     if not isinstance(obs, np.ndarray):
         raise ObservationError(
             f"expected a numpy array or torch tensor of observations, got {type(obs).__name__}"
         )
-    if obs.dtype == object:
-        raise ObservationError("expected a numeric array of observations, got dtype object")
+    if obs.dtype == object or obs.dtype.kind in "USV":
+        raise ObservationError(f"expected a numeric array of observations, got dtype {obs.dtype}")
     return obs
 
 

@@ -119,12 +119,6 @@ def test_fear_gives_valid_fear_or_a_firmemoryerror(memories, obs, which, as_tens
     _valid_fear(fear, obs)
 
 
-@pytest.mark.xfail(
-    raises=(ValueError, TypeError),
-    strict=False,
-    reason="issue 14 point 5: ragged and text lists escape fir_memory.encoders._as_array as numpy's "
-    "ValueError / torch's TypeError; encoders.py is another engineer's (drop this mark when it lands)",
-)
 @pytest.mark.parametrize(
     ("which", "obs"), [("knn", [[1, 2], [3]]), ("vector", [[0.0], [1.0, 2.0]]), ("vector", ["a"])]
 )

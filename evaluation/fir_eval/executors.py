@@ -35,6 +35,7 @@ from tqdm.auto import tqdm
 from fir_eval.cell import CellResult, run_cell
 from fir_eval.grid import Cell
 from fir_eval.store import ResultStore, StoreError
+from fir_memory.workers import use_one_thread
 
 Outcome = tuple[CellResult | None, str | None]
 """A cell's result, or None and the error's traceback."""
@@ -55,7 +56,7 @@ def run_cell_safely(cell: Cell) -> Outcome:
 
 
 def watch_parent(parent: int) -> None:
-    """Make this (worker) process die with ``parent``: a pool initializer.
+    """Make this (worker) process die with ``parent`` and run torch on one thread: a pool initializer.
 
     On Linux the kernel sends SIGKILL when the parent dies (``PR_SET_PDEATHSIG``);
     on every platform a daemon thread checks once a second whether this process has
@@ -72,6 +73,7 @@ def watch_parent(parent: int) -> None:
             pass  # the watching thread below still works
     if os.getppid() != parent:  # the driver died before the signal was armed
         os._exit(1)
+    use_one_thread()  # each worker runs one cell at a time: parallelism comes from the workers
 
     def poll() -> None:
         while True:
