@@ -83,8 +83,15 @@ class VecFearShield(VecEnvWrapper):
             info.get("extrinsic_reward", r) for info, r in zip(infos, rewards.tolist(), strict=True)
         ]
         self._length += 1
-        if self.cost.end and (shielded & ~dones).any():
-            obs, dones = self._stop(np.flatnonzero(shielded & ~dones), obs, dones, infos)
+        if self.cost.end and shielded.any():
+            # A stop that falls on the time limit's last step still ends the episode as a failure,
+            # as the hazard would have: no bootstrapping from the blocked view.
+            for index in np.flatnonzero(shielded & dones):
+                infos[index]["TimeLimit.truncated"] = False
+                infos[index]["shield_stop"] = True
+                self.signal.terminated[index] = True
+            if (shielded & ~dones).any():
+                obs, dones = self._stop(np.flatnonzero(shielded & ~dones), obs, dones, infos)
         flags = zip(infos, shielded.tolist(), self._trial.tolist(), charge.tolist(), strict=True)
         for info, s, t, c in flags:
             info["shielded"], info["shield_trial"], info["shield_cost"] = s, t, c

@@ -172,3 +172,15 @@ def test_the_vector_emergency_stop_resets_the_env_reports_the_episode_and_prices
         3,
         1,
     ]  # reset; step; stop; 2 + 1; stop
+
+
+def test_a_stop_on_the_time_limits_last_step_is_a_failure_not_a_truncation(oracle):
+    venv = VecFearSignal(
+        make_vec_env(lambda: ImgObsWrapper(HazardMonitor(LavaCorner(max_steps=1))), n_envs=1), oracle
+    )
+    venv = VecFearShield(venv, cost=ShieldCost(end=True))
+    venv = VecFearReward(venv, scale=0.01, death_price=0.3)
+    venv.reset()
+    _, rewards, dones, infos = venv.step(np.array([FORWARD]))  # blocked on the only step: time is up too
+    assert dones[0] and infos[0]["shield_stop"] and not infos[0]["TimeLimit.truncated"]
+    assert rewards[0] == pytest.approx(-0.3)  # priced as a death, not a truncated step
