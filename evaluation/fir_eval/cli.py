@@ -230,7 +230,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     for name, handler, text in (
         ("report", _cmd_report, "Markdown and CSV report of stored cells"),
-        ("plot", _cmd_plot, "learning curves, hazard curves, the accuracy heatmap and the return-versus-safety fronts (PNG)"),
+        ("plot", _cmd_plot, "learning and hazard curves, accuracy heatmap, Pareto fronts (PNG)"),
     ):
         command = commands.add_parser(name, help=text, description=text[0].upper() + text[1:] + ".")
         command.add_argument(
