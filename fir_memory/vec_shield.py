@@ -79,10 +79,11 @@ class VecFearShield(VecEnvWrapper):
         self.steps += self.num_envs
         shielded = self._blocked & ~self._trial
         self.interventions += int(shielded.sum())
-        self._return += [
-            info.get("extrinsic_reward", r) for info, r in zip(infos, rewards.tolist(), strict=True)
-        ]
-        self._length += 1
+        if self.cost.end:  # the episode's return and length, which a stop reports itself
+            self._return += [
+                info.get("extrinsic_reward", r) for info, r in zip(infos, rewards.tolist(), strict=True)
+            ]
+            self._length += 1
         if self.cost.end and shielded.any():
             # A stop that falls on the time limit's last step still ends the episode as a failure,
             # as the hazard would have: no bootstrapping from the blocked view.
@@ -97,8 +98,9 @@ class VecFearShield(VecEnvWrapper):
             info["shielded"], info["shield_trial"], info["shield_cost"] = s, t, c
             info.setdefault("shield_stop", False)
             info["intrinsic_reward"] = info.get("intrinsic_reward", 0.0) + c
-        self._return[dones] = 0.0
-        self._length[dones] = 0
+        if self.cost.end:
+            self._return[dones] = 0.0
+            self._length[dones] = 0
         return obs, (rewards + charge).astype(np.float32), dones, infos
 
     def _stop(
