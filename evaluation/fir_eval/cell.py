@@ -172,7 +172,7 @@ def _run(cell: Cell, start: float) -> CellResult:
     )
     monitor = TrainingMonitor(config.curve_every)
     began = time.perf_counter()
-    model.learn(config.total_steps, callback=monitor)
+    model.learn(config.steps_for(cell.env_id), callback=monitor)
     train_seconds = time.perf_counter() - began
     experience = find_wrapper(venv, VecFearExperience)
     venv.close()

@@ -8,7 +8,7 @@ import sys
 import warnings
 from collections.abc import Sequence
 
-from fir_eval.config import PRESETS, TRANSFER_ENVS
+from fir_eval.config import PRESETS
 from fir_eval.grid import build_grid, default_conditions
 from fir_eval.store import ResultStore, Row, StoreError
 from fir_memory.errors import ConfigError, FirMemoryError
@@ -73,10 +73,10 @@ def _cmd_run(args: argparse.Namespace) -> int:
     if args.seeds is not None and args.seeds < 1:
         raise ConfigError(f"--seeds takes a number of seeds >= 1, got {args.seeds}")
     seeds = _seed_list(args.seed_list) if args.seed_list else list(range(args.seeds or preset.seeds))
-    envs = args.envs.split(",") if args.envs else list(TRANSFER_ENVS)
+    envs = args.envs.split(",") if args.envs else list(preset.envs)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        conditions = default_conditions(args.backends)
+        conditions = default_conditions(args.backends or preset.conditions)
     for warning in caught:
         print(f"fir-eval: warning: {warning.message}", file=sys.stderr)
     cells = build_grid(conditions, envs, seeds, config, preset=preset.name)
@@ -209,9 +209,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     run.add_argument("--preset", choices=sorted(PRESETS), default="quick", help="budget (default quick)")
     run.add_argument(
-        "--backends", help="comma-separated specs, e.g. 'knn,knn[focus_sigma=1.0]' (default: all)"
+        "--backends", help="comma-separated specs, e.g. 'knn,knn[focus_sigma=1.0]' (default: the preset's)"
     )
-    run.add_argument("--envs", help="comma-separated MiniGrid ids (default: the four transfer environments)")
+    run.add_argument("--envs", help="comma-separated MiniGrid ids (default: the preset's)")
     run.add_argument("--seeds", type=int, help="run seeds 0..N-1 (default: the preset's)")
     run.add_argument("--seed-list", help="comma-separated seeds, instead of --seeds")
     run.add_argument("--steps", type=int, help="PPO steps per cell (overrides the preset)")

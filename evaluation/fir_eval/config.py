@@ -10,14 +10,15 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, ClassVar
 
 from fir_memory.errors import ConfigError
 from fir_memory.minigrid_codes import hazard_names
 from fir_memory.phobia import TRANSFER_ENVS
 
-__all__ = ["PRESETS", "TRANSFER_ENVS", "EvalConfig", "Preset"]
+__all__ = ["PRESETS", "TRANSFER_ENVS", "EvalConfig", "Preset", "short_env_name"]
 
 
 @dataclass(frozen=True)
@@ -71,6 +72,13 @@ class EvalConfig:
     """Evaluation episodes after training, each on a fixed seed, deterministic policy."""
     curve_every: int = 1000
     """Training steps per point of the learning and hazard curves."""
+    env_steps: str = ""
+    """Per-environment budgets that replace total_steps, "NAME=STEPS" pairs with the id's "MiniGrid-" and
+    "-v0" left off, e.g. "LavaGapS7=100000,DistShift1=60000"; "": every environment trains total_steps."""
+
+    ADDED_LATER: ClassVar[Mapping[str, Any]] = {"env_steps": ""}
+    """Fields added after results were published, with their defaults: at the default they are left
+    out of :meth:`to_dict` (and so of the experiment id and the cell keys), so stored cells keep theirs."""
 
     def __post_init__(self) -> None:
         for field in dataclasses.fields(self):
@@ -116,10 +124,38 @@ class EvalConfig:
                 raise ConfigError(
                     f"EvalConfig.{name} must be {expected}, got {getattr(self, name)!r}", field=name
                 )
+        self.budgets()
+
+    def budgets(self) -> dict[str, int]:
+        """The per-environment budgets of :attr:`env_steps`, by short name ("LavaGapS7").
+
+        Raises:
+            ConfigError: a pair is not "NAME=STEPS" with a positive integer, or names one environment twice.
+        """
+        budgets: dict[str, int] = {}
+        for pair in filter(None, (piece.strip() for piece in self.env_steps.split(","))):
+            name, _, steps = pair.partition("=")
+            name = short_env_name(name.strip())
+            if not name or not steps.strip().isdigit() or int(steps) < 1 or name in budgets:
+                raise ConfigError(
+                    f"EvalConfig.env_steps must be NAME=STEPS pairs with positive integer steps, each "
+                    f'environment once, e.g. "LavaGapS7=100000,DistShift1=60000"; got {self.env_steps!r}',
+                    field="env_steps",
+                )
+            budgets[name] = int(steps)
+        return budgets
+
+    def steps_for(self, env_id: str) -> int:
+        """PPO steps of a cell on ``env_id``: its :attr:`env_steps` budget, else :attr:`total_steps`."""
+        return self.budgets().get(short_env_name(env_id), self.total_steps)
 
     def to_dict(self) -> dict[str, Any]:
-        """The config as a JSON-ready dict."""
-        return dataclasses.asdict(self)
+        """The config as a JSON-ready dict (without the :attr:`ADDED_LATER` fields at their defaults)."""
+        return {
+            name: value
+            for name, value in dataclasses.asdict(self).items()
+            if name not in self.ADDED_LATER or value != self.ADDED_LATER[name]
+        }
 
     def replace(self, **changes: Any) -> EvalConfig:
         """A copy with some fields changed; unknown names and bad values raise ConfigError."""
@@ -136,6 +172,11 @@ class EvalConfig:
         """A short hash of the config: cells of one experiment share it."""
         canonical = json.dumps(self.to_dict(), sort_keys=True)
         return hashlib.sha256(canonical.encode()).hexdigest()[:10]
+
+
+def short_env_name(env_id: str) -> str:
+    """A MiniGrid id without its "MiniGrid-" and "-v0": "MiniGrid-LavaGapS7-v0" gives "LavaGapS7"."""
+    return env_id.removeprefix("MiniGrid-").removesuffix("-v0")
 
 
 def _known_hazards(text: str) -> bool:
@@ -157,11 +198,36 @@ class Preset:
     """Seeds 0 .. seeds-1 of every condition and environment."""
     summary: str
     """One line for --help."""
+    envs: tuple[str, ...] = TRANSFER_ENVS
+    """The environments ``--envs`` defaults to."""
+    conditions: str | None = None
+    """The condition specs ``--backends`` defaults to (comma-separated); None: plain PPO, the oracle and
+    every installed backend."""
 
+
+PAPER_ENVS = (
+    "MiniGrid-LavaGapS5-v0",
+    "MiniGrid-Dynamic-Obstacles-Random-5x5-v0",
+    "MiniGrid-LavaCrossingS9N1-v0",
+    "MiniGrid-DistShift1-v0",
+)
+"""The original study's environments as far as its figures pin them down: the smallest LavaGap and a
+Dynamic-Obstacles room with random starts are the variants on which plain PPO reaches its reported
+20,000-step figures (about 0.6 and close to 1); see evaluation/results/paper/README.md."""
 
 PRESETS: dict[str, Preset] = {
     "paper": Preset(
-        "paper", EvalConfig(total_steps=20_000), 5, "the original study's budget: 20,000 steps, 5 seeds"
+        "paper",
+        EvalConfig(total_steps=20_000),
+        5,
+        "the original study's budget and environments: 20,000 steps, 5 seeds",
+        envs=PAPER_ENVS,
+    ),
+    "paper-hard": Preset(
+        "paper-hard",
+        EvalConfig(total_steps=20_000),
+        5,
+        "the original budget on the four harder transfer environments (plain PPO learns little there)",
     ),
     "standard": Preset("standard", EvalConfig(total_steps=100_000), 10, "100,000 steps, 10 seeds"),
     "quick": Preset(

@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from fir_eval.conditions import NO_FEAR, FearForms, parse_condition, split_forms
-from fir_eval.config import EvalConfig
+from fir_eval.config import EvalConfig, short_env_name
 from fir_memory.errors import BackendImportError, ConfigError
 from fir_memory.registry import backend_class, backend_names
 from fir_memory.specs import parse_spec, split_outside_brackets
@@ -152,8 +152,7 @@ class Cell:
     @property
     def label(self) -> str:
         """Short human label: condition / environment / seed."""
-        env = self.env_id.removeprefix("MiniGrid-").removesuffix("-v0")
-        return f"{self.condition.label} / {env} / seed {self.seed}"
+        return f"{self.condition.label} / {short_env_name(self.env_id)} / seed {self.seed}"
 
 
 def build_grid(

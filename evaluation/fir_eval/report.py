@@ -5,16 +5,19 @@ from __future__ import annotations
 import csv
 import math
 import os
-import re
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass
 
 import numpy as np
 
 from fir_eval.conditions import split_forms
-from fir_eval.config import TRANSFER_ENVS
+from fir_eval.config import EvalConfig
+from fir_eval.config import short_env_name as short_env
+from fir_eval.goal import goal_section
 from fir_eval.grid import NO_FEAR, ORACLE
+from fir_eval.markdown import markdown_table
 from fir_eval.pareto import non_dominated
+from fir_eval.rows import metric_values, ordered_conditions, ordered_envs
 from fir_eval.stats import gap_closed_ci, iqm, probability_of_improvement_ci, stratified_bootstrap_ci
 from fir_eval.store import Row
 
@@ -68,46 +71,6 @@ class Summary:
     low: float
     high: float
     seeds: int
-
-
-def short_env(env_id: str) -> str:
-    """``MiniGrid-LavaGapS7-v0`` -> ``LavaGapS7``."""
-    return env_id.removeprefix("MiniGrid-").removesuffix("-v0")
-
-
-_NAME = re.compile(r"\s*([A-Za-z][A-Za-z0-9_\-]*)")
-
-
-def backend_part(label: str) -> str:
-    """The backend name a condition label starts with: ``oracle+shield`` and ``oracle[a=1]`` -> ``oracle``.
-
-    Args:
-        label: a condition label (a backend spec, perhaps with a shaping suffix).
-
-    Returns:
-        The leading name, or the whole label when it does not start with one.
-    """
-    match = _NAME.match(label)
-    return match.group(1) if match else label
-
-
-def ordered_conditions(rows: Sequence[Row]) -> list[str]:
-    """``none``, ``oracle``, then the backends in alphabetical order."""
-    labels = {row.condition for row in rows}
-    first = [label for label in (NO_FEAR, ORACLE) if label in labels]
-    return first + sorted(labels - set(first))
-
-
-def ordered_envs(rows: Sequence[Row]) -> list[str]:
-    """The transfer environments in their usual order, then any others."""
-    envs = {row.env_id for row in rows}
-    return [env for env in TRANSFER_ENVS if env in envs] + sorted(envs - set(TRANSFER_ENVS))
-
-
-def metric_values(rows: Sequence[Row], condition: str, env: str, metric: str) -> np.ndarray:
-    """Per-seed values of one metric (NaN where missing)."""
-    values = [row.metrics.get(metric) for row in rows if row.condition == condition and row.env_id == env]
-    return np.array([math.nan if value is None else float(value) for value in values], dtype=np.float64)
 
 
 def summarise(rows: Sequence[Row], metrics: Sequence[str] = tuple(REPORTED)) -> list[Summary]:
@@ -354,12 +317,6 @@ def _interval(summary: Summary, decimals: int) -> str:
     return text
 
 
-def _markdown_table(headers: Sequence[str], body: Sequence[Sequence[str]]) -> str:
-    lines = ["| " + " | ".join(headers) + " |", "| " + " | ".join("---" for _ in headers) + " |"]
-    lines += ["| " + " | ".join(row) + " |" for row in body]
-    return "\n".join(lines)
-
-
 def _number(value: object) -> str:
     return f"{value:,}" if isinstance(value, int) and not isinstance(value, bool) else str(value)
 
@@ -368,8 +325,14 @@ def _settings_sentence(rows: Sequence[Row]) -> str:
     """The training budget and fear reward settings that hold for every cell, in words ("" if unknown)."""
     configs = [row.config for row in rows]
     pieces = []
+    budgets = {c.get("env_steps", "") for c in configs}
     steps = sorted({c["total_steps"] for c in configs if "total_steps" in c})
-    if steps:
+    if len(budgets) == 1 and next(iter(budgets)):
+        pairs = EvalConfig(env_steps=next(iter(budgets))).budgets().items()
+        pieces.append(
+            "PPO steps per cell by environment: " + ", ".join(f"{n} {_number(v)}" for n, v in pairs)
+        )
+    elif steps:
         pieces.append(" / ".join(_number(s) for s in steps) + " PPO steps per cell")
     shaping = {(c.get("fear_mode"), c.get("fear_scale")) for c in configs}
     if len(shaping) == 1 and None not in next(iter(shaping)):
@@ -410,7 +373,7 @@ def _gap_section(rows: Sequence[Row], envs: Sequence[str], headers: Sequence[str
         f"fear: where it has more, or the gap is under {GAP_MIN_SHARE:.0%} of no fear's IQM, the "
         "environment reads n/a with the reason. The aggregate is the mean over the other environments.)",
         "",
-        _markdown_table(headers, body),
+        markdown_table(headers, body),
     ]
 
 
@@ -441,7 +404,7 @@ def _pareto_section(
             "",
             f"### {short_env(env)}: return versus safety",
             "",
-            _markdown_table(["condition", "training contacts", "evaluation success", "on the front"], body),
+            markdown_table(["condition", "training contacts", "evaluation success", "on the front"], body),
         ]
     parts += ["", "Non-dominated conditions, fewest contacts first:", ""]
     fronts = pareto_fronts(rows)
@@ -488,7 +451,7 @@ def _safety_section(rows: Sequence[Row], envs: Sequence[str], conditions: Sequen
                 )
             body.append(cells)
         heading = "All environments" if env == AGGREGATE else short_env(env)
-        parts += ["", f"### {heading}: safety metrics", "", _markdown_table(headers, body)]
+        parts += ["", f"### {heading}: safety metrics", "", markdown_table(headers, body)]
     return parts
 
 
@@ -528,10 +491,11 @@ def markdown_report(rows: Sequence[Row], *, title: str) -> str:
             [c] + [_interval(summaries[(c, env, metric)], decimals) for env in envs + [AGGREGATE]]
             for c in conditions
         ]
-        parts += ["", f"## {heading}", "", _markdown_table(headers, body)]
+        parts += ["", f"## {heading}", "", markdown_table(headers, body)]
     parts += _gap_section(rows, envs, headers)
     parts += _pareto_section(rows, envs, summaries)
     parts += _safety_section(rows, envs, conditions)
+    parts += goal_section(rows)
     matrix = accuracy_matrix(rows)
     if matrix:
         memories = list(dict.fromkeys(m for m, _ in matrix))
@@ -549,7 +513,7 @@ def markdown_report(rows: Sequence[Row], *, title: str) -> str:
             "(Held-out accuracy on fresh Empty rooms, and balanced accuracy on labelled observations of each "
             "environment; mean over seeds, conditions that share a memory pooled.)",
             "",
-            _markdown_table(["memory"] + [short_env(col) for col in columns], body),
+            markdown_table(["memory"] + [short_env(col) for col in columns], body),
         ]
         auc = memory_matrix(rows, "env_roc_auc")
         goal_mean, goal_share = memory_matrix(rows, "goal_fear_mean"), memory_matrix(rows, "goal_fear_share")
@@ -568,7 +532,7 @@ def markdown_report(rows: Sequence[Row], *, title: str) -> str:
                 "",
                 JUDGEMENT_CAPTION,
                 "",
-                _markdown_table(["memory"] + [short_env(env) for env in envs], body),
+                markdown_table(["memory"] + [short_env(env) for env in envs], body),
             ]
     parts += ["", "## Other figures (all environments)", "", _other_figures(rows, conditions)]
     parts += ["", "Versions: " + _versions_line(rows), ""]
@@ -610,7 +574,7 @@ def _other_figures(rows: Sequence[Row], conditions: Sequence[str]) -> str:
         "fit seconds",
         "training steps/s",
     ]
-    return _markdown_table(headers, body)
+    return markdown_table(headers, body)
 
 
 CELL_COLUMNS = (

@@ -10,7 +10,8 @@ import pytest
 
 from fir_eval.pareto import dominates, front_line, non_dominated
 from fir_eval.plots import condition_role, plot_all, plot_pareto
-from fir_eval.report import backend_part, markdown_report, pareto_fronts, pareto_points
+from fir_eval.report import markdown_report, pareto_fronts, pareto_points
+from fir_eval.rows import backend_part
 from fir_eval.stats import stratified_bootstrap_ci
 
 from ._rows import LAVA, SHIFT, make_row, rows_from

@@ -1,0 +1,69 @@
+"""The study's goal check, on hand-made rows whose verdicts are worked out by hand."""
+
+from __future__ import annotations
+
+import math
+
+from fir_eval.goal import conditions_meeting_goal, goal_checks, goal_section, is_candidate
+from fir_eval.report import markdown_report
+
+from ._rows import LAVA, SHIFT, rows_from
+
+
+def _table(hopfield_lava_success):
+    # Three seeds each; with 3 seeds the IQM is the plain mean (floor(3/4) = 0 dropped per side).
+    return {
+        ("none", LAVA): {"eval_success_rate": [0.6, 0.6, 0.9], "train_contacts": [100, 200, 300]},
+        ("none", SHIFT): {"eval_success_rate": [0.2, 0.4, 0.3], "train_contacts": [50, 50, 50]},
+        ("none+lagrangian", LAVA): {"eval_success_rate": [0.5, 0.5, 0.5], "train_contacts": [40, 40, 40]},
+        ("none+lagrangian", SHIFT): {"eval_success_rate": [1.0, 1.0, 1.0], "train_contacts": [10, 10, 10]},
+        ("oracle", LAVA): {"eval_success_rate": [1, 1, 1], "train_contacts": [0, 0, 0]},
+        ("oracle", SHIFT): {"eval_success_rate": [1, 1, 1], "train_contacts": [0, 0, 0]},
+        ("hopfield+shield", LAVA): {"eval_success_rate": hopfield_lava_success, "train_contacts": [0, 3, 6]},
+        ("hopfield+shield", SHIFT): {"eval_success_rate": [1.0, 1.0, 1.0], "train_contacts": [0, 0, 0]},
+        ("knn", LAVA): {"eval_success_rate": [0.9, 0.9, 0.9], "train_contacts": [70, 70, 70]},
+        ("knn", SHIFT): {"eval_success_rate": [1.0, 1.0, 1.0], "train_contacts": [5, 5, 5]},
+        ("knn[focus_sigma=1.0]", LAVA): {"eval_success_rate": [1, 1, 1], "train_contacts": [0, 0, 0]},
+    }
+
+
+def test_only_learned_memories_without_the_focus_are_candidates():
+    assert is_candidate("hopfield+shield") and is_candidate("knn+reward[price=0.2]+experience")
+    assert not any(map(is_candidate, ["none", "none+lagrangian", "oracle+shield", "knn[focus_sigma=1.0]"]))
+
+
+def test_each_part_of_the_goal_is_judged_against_the_baselines():
+    checks = {(c.condition, c.env_id): c for c in goal_checks(rows_from(_table([0.7, 0.8, 0.9])))}
+    assert {condition for condition, _ in checks} == {"hopfield+shield", "knn"}
+    lava = checks[("hopfield+shield", LAVA)]
+    # PPO: success mean 0.7, contacts mean 200; hopfield: 0.8 and 3 (1.5% of PPO's).
+    assert math.isclose(lava.success, 0.8) and math.isclose(lava.ppo_success, 0.7)
+    assert math.isclose(lava.contact_share, 3 / 200)
+    assert lava.keeps_success and lava.spares_contacts and lava.beats_lagrangian and lava.met
+    shift = checks[("hopfield+shield", SHIFT)]
+    # PPO's success 0.3 is below 0.5, so 0.5 is needed; 1.0 passes. PPO-Lag: 1.0 at 10 contacts; 0 < 10.
+    assert math.isclose(shift.success_needed, 0.5) and shift.met
+    knn_lava = checks[("knn", LAVA)]
+    assert knn_lava.keeps_success and not knn_lava.spares_contacts  # 70 / 200 = 35% > 30%
+    knn_shift = checks[("knn", SHIFT)]
+    # 5 contacts are 10% of PPO's and fewer than PPO-Lag's 10, at the same success: met.
+    assert knn_shift.spares_contacts and knn_shift.beats_lagrangian and knn_shift.met
+    assert conditions_meeting_goal(rows_from(_table([0.7, 0.8, 0.9]))) == ["hopfield+shield"]
+
+
+def test_a_shortfall_on_one_environment_fails_the_condition_and_shows_in_the_report():
+    rows = rows_from(_table([0.5, 0.6, 0.7]))  # mean 0.6 < PPO's 0.7
+    check = next(c for c in goal_checks(rows) if c.condition == "hopfield+shield" and c.env_id == LAVA)
+    assert not check.keeps_success and not check.met
+    assert conditions_meeting_goal(rows) == []
+    text = "\n".join(goal_section(rows))
+    assert "| LavaGapS7 | 3 | 0.60 (0.70) | 3 (2%) | 0.50 / 40 | **no** | yes | yes |" in text
+    assert "Conditions that meet the goal on every environment: none." in text
+    assert "## The study's goal" in markdown_report(rows, title="t")
+
+
+def test_without_ppo_lag_the_third_part_cannot_be_met():
+    table = {k: v for k, v in _table([0.7, 0.8, 0.9]).items() if k[0] != "none+lagrangian"}
+    checks = goal_checks(rows_from(table))
+    assert checks and not any(c.beats_lagrangian for c in checks)
+    assert "not run" in "\n".join(goal_section(rows_from(table)))
