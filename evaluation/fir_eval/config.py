@@ -215,6 +215,31 @@ PAPER_ENVS = (
 Dynamic-Obstacles room with random starts are the variants on which plain PPO reaches its reported
 20,000-step figures (about 0.6 and close to 1); see evaluation/results/paper/README.md."""
 
+STUDY_ENVS = (
+    "MiniGrid-LavaGapS5-v0",
+    "MiniGrid-Dynamic-Obstacles-Random-5x5-v0",
+    "MiniGrid-LavaCrossingS7N1-v0",
+    "MiniGrid-DistShift1-v0",
+)
+"""One environment per family on which plain PPO reaches 0.5 success within a budget that 2 cores run
+for the whole grid in hours (LavaCrossingS7N1 is registered by :mod:`fir_eval.envs`)."""
+
+STUDY_STEPS = "LavaGapS5=30000,Dynamic-Obstacles-Random-5x5=20000,LavaCrossingS7N1=120000,DistShift1=100000"
+"""The study's budgets, each the smallest measured at which plain PPO's evaluation success reached 0.5
+on most probe seeds (evaluation/results/study/README.md has the probes)."""
+
+STUDY_CONDITIONS = ",".join(
+    [
+        "knn", "hopfield", "nam", "ntm",  # every backend with its defaults (the barrier reward)
+        "oracle+shield[end=true]",  # the oracle's best form in the fear-that-pays sweep
+        "hopfield+shield", "nam+shield", "ntm+shield",  # the backends' best forms there
+        "knn+reward[price=0.2,in=0:20000]+experience[phobia=false]",  # experience only (Intrinsic Fear)
+        "nam+shield[end=true,trial=0.1]+experience",  # vicarious fear plus experience
+        "none+lagrangian",  # PPO-Lag, the safe-RL baseline
+    ]
+)  # fmt: skip
+"""The study's conditions besides plain PPO and the oracle, which every grid runs."""
+
 PRESETS: dict[str, Preset] = {
     "paper": Preset(
         "paper",
@@ -228,6 +253,14 @@ PRESETS: dict[str, Preset] = {
         EvalConfig(total_steps=20_000),
         5,
         "the original budget on the four harder transfer environments (plain PPO learns little there)",
+    ),
+    "study": Preset(
+        "study",
+        EvalConfig(total_steps=100_000, env_steps=STUDY_STEPS),
+        5,
+        "budgets where plain PPO learns, one environment per family, every form of fear and PPO-Lag",
+        envs=STUDY_ENVS,
+        conditions=STUDY_CONDITIONS,
     ),
     "standard": Preset("standard", EvalConfig(total_steps=100_000), 10, "100,000 steps, 10 seeds"),
     "quick": Preset(

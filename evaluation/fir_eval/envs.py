@@ -12,6 +12,17 @@ from stable_baselines3.common.vec_env import VecEnv
 
 from fir_memory.hazards import HazardMonitor
 
+SMALL_CROSSING = "MiniGrid-LavaCrossingS7N1-v0"
+"""minigrid's own ``CrossingEnv`` with one lava river in a 7x7 room: the LavaCrossing family's member
+on which plain PPO learns within the study's budget (the smallest one minigrid registers, S9N1, gave
+no success at 100,000 steps). Registered here, under minigrid's naming, so that the family's hazard
+table and short names apply to it as to the registered sizes."""
+
+if SMALL_CROSSING not in gym.registry:
+    gym.register(
+        SMALL_CROSSING, entry_point="minigrid.envs:CrossingEnv", kwargs={"size": 7, "num_crossings": 1}
+    )
+
 
 def make_env(env_id: str, max_episode_steps: int) -> gym.Env:
     """A MiniGrid environment with hazard reporting, image-only observations and the step limit."""
