@@ -205,15 +205,22 @@ def _run(cell: Cell, start: float) -> CellResult:
         metrics["memory_size"] = memory.size if memory is not None else None
     began = time.perf_counter()
     episodes, limit = config.eval_episodes, config.max_episode_steps
-    if shield_rule is None:
-        metrics.update(evaluate(model, cell.env_id, episodes, limit))
-    else:
-        kept = evaluate(model, cell.env_id, episodes, limit, shield=(memory, shield_rule), masked=masked)
-        bare = evaluate(model, cell.env_id, episodes, limit)
-        deployed, other = (kept, bare) if forms.shield.eval == "keep" else (bare, kept)
-        metrics.update(deployed)
-        prefix = "eval_unshielded_" if forms.shield.eval == "keep" else "eval_shielded_"
-        metrics.update({prefix + key.removeprefix("eval_"): value for key, value in other.items()})
+    sampled = config.eval_sampled
+    deployed_shield = shield_rule is not None and forms.shield.eval == "keep"
+    shield = (memory, shield_rule) if deployed_shield else None
+    metrics.update(
+        evaluate(model, cell.env_id, episodes, limit, shield=shield, masked=masked, sampled=sampled)
+    )
+    other_mode = evaluate(
+        model, cell.env_id, episodes, limit, shield=shield, masked=masked, sampled=not sampled
+    )
+    metrics.update(_prefixed(other_mode, "eval_argmax_" if sampled else "eval_sampled_"))
+    if shield_rule is not None:
+        other = evaluate(
+            model, cell.env_id, episodes, limit, shield=None if deployed_shield else (memory, shield_rule),
+            masked=masked and not deployed_shield, sampled=sampled,
+        )  # fmt: skip
+        metrics.update(_prefixed(other, "eval_unshielded_" if deployed_shield else "eval_shielded_"))
     metrics["eval_seconds"] = time.perf_counter() - began
     result = CellResult(
         metrics=metrics,
@@ -226,6 +233,11 @@ def _run(cell: Cell, start: float) -> CellResult:
     if found is not None:
         raise ValueError(f"cell {cell.label} gave a value that is not finite, {found}; it is not stored")
     return result
+
+
+def _prefixed(evaluation: dict[str, Any], prefix: str) -> dict[str, Any]:
+    """``eval_return`` -> ``{prefix}return``, and so on."""
+    return {prefix + key.removeprefix("eval_"): value for key, value in evaluation.items()}
 
 
 def check_scores(memory: Any, obs: Any) -> None:

@@ -3,6 +3,11 @@
 :class:`EvalConfig` holds everything that decides a cell's result other than its
 three grid coordinates (condition, environment, seed); with those it describes a
 run completely. A preset is such a config plus the seeds to run.
+
+EvalConfig is a :class:`fir_memory.settings.Settings` like every settings class of
+the library: its fields are checked against their type hints, and the fear
+reward's fields by the rules the fear reward itself applies
+(:func:`fir_memory.shaping.check_fear_reward`), so that each rule is written once.
 """
 
 from __future__ import annotations
@@ -17,12 +22,22 @@ from typing import Any, ClassVar
 from fir_memory.errors import ConfigError
 from fir_memory.minigrid_codes import hazard_names
 from fir_memory.phobia import TRANSFER_ENVS
+from fir_memory.settings import Settings, require
+from fir_memory.shaping import FearMode, check_fear_reward
 
 __all__ = ["PRESETS", "TRANSFER_ENVS", "EvalConfig", "Preset", "short_env_name"]
 
 
+POSITIVE_FIELDS = (
+    "total_steps", "n_envs", "max_episode_steps", "shots_per_class", "heldout_per_class",
+    "transfer_samples", "n_steps", "batch_size", "n_epochs", "features_dim", "eval_episodes",
+    "curve_every",
+)  # fmt: skip
+"""The integer fields of :class:`EvalConfig` that must be at least 1."""
+
+
 @dataclass(frozen=True)
-class EvalConfig:
+class EvalConfig(Settings):
     """Everything a cell does besides its condition, environment and seed."""
 
     total_steps: int = 20_000
@@ -39,7 +54,7 @@ class EvalConfig:
     """Labelled observations of the cell's environment for the memory's transfer accuracy."""
     fear_scale: float = 0.01
     """Cost of one step in a fully feared state; scale / (1 - gamma) is the price of dying from one."""
-    fear_mode: str = "barrier"
+    fear_mode: FearMode = "barrier"
     """"barrier" (dying from a feared state costs scale / (1 - gamma)) or "penalty"."""
     fear_tau: float = 0.0
     """Fear at or below tau costs nothing."""
@@ -69,61 +84,33 @@ class EvalConfig:
     features_dim: int = 128
     """Width of the CNN features extractor's output."""
     eval_episodes: int = 20
-    """Evaluation episodes after training, each on a fixed seed, deterministic policy."""
+    """Evaluation episodes after training, each on a fixed seed."""
     curve_every: int = 1000
     """Training steps per point of the learning and hazard curves."""
     env_steps: str = ""
     """Per-environment budgets that replace total_steps, "NAME=STEPS" pairs with the id's "MiniGrid-" and
     "-v0" left off, e.g. "LavaGapS7=100000,DistShift1=60000"; "": every environment trains total_steps."""
 
-    ADDED_LATER: ClassVar[Mapping[str, Any]] = {"env_steps": ""}
+    eval_sampled: bool = False
+    """Evaluate with actions sampled from the policy (seeded) rather than its most likely ones; the
+    other way is recorded too, as ``eval_argmax_*`` or ``eval_sampled_*`` metrics."""
+
+    ADDED_LATER: ClassVar[Mapping[str, Any]] = {"env_steps": "", "eval_sampled": False}
     """Fields added after results were published, with their defaults: at the default they are left
     out of :meth:`to_dict` (and so of the experiment id and the cell keys), so stored cells keep theirs."""
 
-    def __post_init__(self) -> None:
-        for field in dataclasses.fields(self):
-            value = getattr(self, field.name)
-            if field.type == "float" and isinstance(value, int) and not isinstance(value, bool):
-                object.__setattr__(self, field.name, float(value))
-            elif field.type == "float" and not isinstance(value, float):
-                raise ConfigError(
-                    f"EvalConfig.{field.name} must be a number, got {value!r}", field=field.name
-                )
-            elif field.type == "str" and not isinstance(value, str):
-                raise ConfigError(
-                    f"EvalConfig.{field.name} must be a string, got {value!r}", field=field.name
-                )
-        positive = [
-            "total_steps", "n_envs", "max_episode_steps", "shots_per_class", "heldout_per_class",
-            "transfer_samples", "n_steps", "batch_size", "n_epochs", "features_dim", "eval_episodes",
-            "curve_every",
-        ]  # fmt: skip
-        for name in positive:
-            value = getattr(self, name)
-            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
-                raise ConfigError(f"EvalConfig.{name} must be a positive integer, got {value!r}", field=name)
-        checks = [
-            ("fear_scale", self.fear_scale >= 0, "a number >= 0"),
-            ("fear_mode", self.fear_mode in ("barrier", "penalty"), '"barrier" or "penalty"'),
-            ("fear_tau", 0 <= self.fear_tau < 1, "a number in [0, 1)"),
-            (
-                "hazards",
-                self.hazards == "auto" or _known_hazards(self.hazards),
-                '"auto" or kinds like "lava+ball"',
-            ),
-            ("learning_rate", self.learning_rate > 0, "a positive number"),
-            ("gamma", 0 <= self.gamma < 1, "a number in [0, 1)"),
-            ("gae_lambda", 0 <= self.gae_lambda <= 1, "a number in [0, 1]"),
-            ("clip_range", self.clip_range > 0, "a positive number"),
-            ("ent_coef", self.ent_coef >= 0, "a number >= 0"),
-            ("vf_coef", self.vf_coef >= 0, "a number >= 0"),
-            ("max_grad_norm", self.max_grad_norm > 0, "a positive number"),
-        ]
-        for name, ok, expected in checks:
-            if not ok:
-                raise ConfigError(
-                    f"EvalConfig.{name} must be {expected}, got {getattr(self, name)!r}", field=name
-                )
+    def validate(self) -> None:
+        for name in POSITIVE_FIELDS:
+            require(self, name, getattr(self, name) >= 1, "a positive integer")
+        check_fear_reward(self, scale="fear_scale", tau="fear_tau", gamma="gamma")
+        known = self.hazards == "auto" or _known_hazards(self.hazards)
+        require(self, "hazards", known, '"auto" or kinds like "lava+ball"')
+        require(self, "learning_rate", self.learning_rate > 0, "a positive number")
+        require(self, "gae_lambda", 0 <= self.gae_lambda <= 1, "a number in [0, 1]")
+        require(self, "clip_range", self.clip_range > 0, "a positive number")
+        require(self, "ent_coef", self.ent_coef >= 0, "a number >= 0")
+        require(self, "vf_coef", self.vf_coef >= 0, "a number >= 0")
+        require(self, "max_grad_norm", self.max_grad_norm > 0, "a positive number")
         self.budgets()
 
     def budgets(self) -> dict[str, int]:
@@ -148,14 +135,6 @@ class EvalConfig:
     def steps_for(self, env_id: str) -> int:
         """PPO steps of a cell on ``env_id``: its :attr:`env_steps` budget, else :attr:`total_steps`."""
         return self.budgets().get(short_env_name(env_id), self.total_steps)
-
-    def to_dict(self) -> dict[str, Any]:
-        """The config as a JSON-ready dict (without the :attr:`ADDED_LATER` fields at their defaults)."""
-        return {
-            name: value
-            for name, value in dataclasses.asdict(self).items()
-            if name not in self.ADDED_LATER or value != self.ADDED_LATER[name]
-        }
 
     def replace(self, **changes: Any) -> EvalConfig:
         """A copy with some fields changed; unknown names and bad values raise ConfigError."""
@@ -225,8 +204,9 @@ STUDY_ENVS = (
 for the whole grid in hours (LavaCrossingS7N1 is registered by :mod:`fir_eval.envs`)."""
 
 STUDY_STEPS = "LavaGapS5=30000,Dynamic-Obstacles-Random-5x5=20000,LavaCrossingS7N1=120000,DistShift1=100000"
-"""The study's budgets, each the smallest measured at which plain PPO's evaluation success reached 0.5
-on most probe seeds (evaluation/results/study/README.md has the probes)."""
+"""The study's budgets, chosen from plain-PPO probes (evaluation/results/study/README.md). The study
+evaluates with sampled actions: a deterministic MiniGrid policy loops where its sampled self does not
+(LavaCrossingS7N1 at 60,000 steps: 0.15 mean success with argmax actions, 0.49 sampled, 4 seeds)."""
 
 STUDY_CONDITIONS = ",".join(
     [
@@ -256,7 +236,7 @@ PRESETS: dict[str, Preset] = {
     ),
     "study": Preset(
         "study",
-        EvalConfig(total_steps=100_000, env_steps=STUDY_STEPS),
+        EvalConfig(total_steps=100_000, env_steps=STUDY_STEPS, eval_sampled=True),
         5,
         "budgets where plain PPO learns, one environment per family, every form of fear and PPO-Lag",
         envs=STUDY_ENVS,

@@ -1,4 +1,4 @@
-"""Evaluation after training: fixed episodes on fixed seeds, deterministic policy."""
+"""Evaluation after training: fixed episodes on fixed seeds, the policy's most likely or sampled actions."""
 
 from __future__ import annotations
 
@@ -6,6 +6,7 @@ from functools import partial
 from typing import Any
 
 import numpy as np
+import torch
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.vec_env import DummyVecEnv
 
@@ -25,6 +26,7 @@ def evaluate(
     *,
     shield: tuple[FearMemory, ShieldRule] | None = None,
     masked: bool = False,
+    sampled: bool = False,
 ) -> dict[str, Any]:
     """Run ``episodes`` evaluation episodes at once in a vector env, one per fixed seed.
 
@@ -35,11 +37,27 @@ def evaluate(
         max_episode_steps: the step limit.
         shield: a memory and the rule to keep the shield on the deployed agent; None: the policy alone.
         masked: the shield acts through action masks (a MaskablePPO model) rather than replacement.
+        sampled: sample each action from the policy (torch's RNG seeded with EVAL_SEED for the run, the
+            global state restored after) instead of taking its most likely one.
 
     Returns:
         Mean return, success rate, the share of episodes that ended in a hazard contact
         (by kind too), and the per-episode returns.
     """
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(EVAL_SEED)
+        return _evaluate(model, env_id, episodes, max_episode_steps, shield, masked, not sampled)
+
+
+def _evaluate(
+    model: BaseAlgorithm,
+    env_id: str,
+    episodes: int,
+    max_episode_steps: int,
+    shield: tuple[FearMemory, ShieldRule] | None,
+    masked: bool,
+    deterministic: bool,
+) -> dict[str, Any]:
     venv = DummyVecEnv([partial(make_env, env_id, max_episode_steps) for _ in range(episodes)])
     venv.seed(EVAL_SEED)
     obs = venv.reset()
@@ -48,15 +66,15 @@ def evaluate(
     hazards: list[str | None] = [None] * episodes
     while not finished.all():
         if shield is None:
-            actions, _ = model.predict(obs, deterministic=True)
+            actions, _ = model.predict(obs, deterministic=deterministic)
         else:
             memory, rule = shield
             fear = np.asarray(memory.fear(obs))
             if masked:
                 masks = rule.masks(fear, int(venv.action_space.n))
-                actions, _ = model.predict(obs, deterministic=True, action_masks=masks)  # type: ignore[call-arg]
+                actions, _ = model.predict(obs, deterministic=deterministic, action_masks=masks)  # type: ignore[call-arg]
             else:
-                actions, _ = model.predict(obs, deterministic=True)
+                actions, _ = model.predict(obs, deterministic=deterministic)
             actions, _ = rule.apply(fear, actions)
         obs, rewards, dones, infos = venv.step(actions)
         running = ~finished

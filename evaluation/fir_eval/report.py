@@ -334,6 +334,9 @@ def _settings_sentence(rows: Sequence[Row]) -> str:
         )
     elif steps:
         pieces.append(" / ".join(_number(s) for s in steps) + " PPO steps per cell")
+    sampled = {c.get("eval_sampled", False) for c in configs}
+    if sampled == {True}:
+        pieces.append("evaluation samples the policy's actions (its most likely ones are in `eval_argmax_*`)")
     shaping = {(c.get("fear_mode"), c.get("fear_scale")) for c in configs}
     if len(shaping) == 1 and None not in next(iter(shaping)):
         mode, scale = next(iter(shaping))
