@@ -8,7 +8,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from fir_eval.config import TRANSFER_ENVS
+from fir_eval.config import short_env_name
 from fir_eval.grid import NO_FEAR, ORACLE
 from fir_eval.store import Row
 
@@ -35,10 +35,20 @@ def ordered_conditions(rows: Sequence[Row]) -> list[str]:
     return first + sorted(labels - set(first))
 
 
+FAMILIES = ("LavaGap", "Dynamic-Obstacles", "LavaCrossing", "DistShift")
+"""The order of the transfer environments' families in tables (that of TRANSFER_ENVS)."""
+
+
 def ordered_envs(rows: Sequence[Row]) -> list[str]:
-    """The transfer environments in their usual order, then any others."""
-    envs = {row.env_id for row in rows}
-    return [env for env in TRANSFER_ENVS if env in envs] + sorted(envs - set(TRANSFER_ENVS))
+    """The environments of ``rows`` family by family (LavaGap, Dynamic-Obstacles, LavaCrossing,
+    DistShift), then any others, by name within each."""
+
+    def place(env_id: str) -> tuple[int, str]:
+        name = short_env_name(env_id)
+        family = next((i for i, f in enumerate(FAMILIES) if name.startswith(f)), len(FAMILIES))
+        return family, name
+
+    return sorted({row.env_id for row in rows}, key=place)
 
 
 def metric_values(rows: Sequence[Row], condition: str, env: str, metric: str) -> np.ndarray:

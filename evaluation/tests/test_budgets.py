@@ -64,3 +64,19 @@ def test_the_report_states_the_per_environment_budgets():
     assert "PPO steps per cell by environment: LavaGapS7 30,000, DistShift1 100,000" in markdown_report(
         rows, title="t"
     )
+
+
+def test_tables_order_environments_by_family_whatever_their_sizes():
+    from fir_eval.config import STUDY_ENVS
+    from fir_eval.rows import ordered_envs
+
+    from ._rows import make_row
+
+    shuffled = [STUDY_ENVS[i] for i in (3, 1, 0, 2)] + ["MiniGrid-Empty-5x5-v0", "MiniGrid-LavaGapS7-v0"]
+    rows = [make_row("none", env, 0, {}) for env in shuffled]
+    assert ordered_envs(rows) == [
+        "MiniGrid-LavaGapS5-v0",
+        "MiniGrid-LavaGapS7-v0",
+        *STUDY_ENVS[1:],
+        "MiniGrid-Empty-5x5-v0",
+    ]
