@@ -8,14 +8,21 @@ reward that keeps the agent away from hazards it has never touched.
 from fir_memory.checkpoint import load
 from fir_memory.config import MemoryConfig
 from fir_memory.errors import (
+    ArgumentTypeError,
+    BackendError,
     BackendImportError,
     CheckpointError,
+    CheckpointTypeError,
     ConfigError,
     DataError,
     DuplicateBackendError,
     FirMemoryError,
+    InvalidArgumentError,
     MissingCheckpointError,
+    MissingDataError,
     NotFittedError,
+    NotResetError,
+    NotSupportedError,
     ObservationError,
     UnknownBackendError,
 )
@@ -26,9 +33,12 @@ from fir_memory.registry import BackendInfo, create, list_backends, register_bac
 __version__ = "0.1.0"
 
 __all__ = [
+    "ArgumentTypeError",
+    "BackendError",
     "BackendImportError",
     "BackendInfo",
     "CheckpointError",
+    "CheckpointTypeError",
     "ConfigError",
     "DataError",
     "DuplicateBackendError",
@@ -36,9 +46,13 @@ __all__ = [
     "FearMemory",
     "FirMemoryError",
     "FitReport",
+    "InvalidArgumentError",
     "MemoryConfig",
     "MissingCheckpointError",
+    "MissingDataError",
     "NotFittedError",
+    "NotResetError",
+    "NotSupportedError",
     "ObservationError",
     "PhobiaDataset",
     "UnknownBackendError",

@@ -16,6 +16,7 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 
+from fir_memory.errors import DataError
 from fir_memory.phobia import AVOID, OTHER, PhobiaDataset
 
 ANGLE_LIMIT = 0.12
@@ -74,7 +75,7 @@ def danger_dataset(shots_per_class: int, *, seed: int = 0) -> PhobiaDataset:
     for cls in (AVOID, OTHER):
         members = np.flatnonzero(labels == cls)
         if len(members) < shots_per_class:  # pragma: no cover - the pool is sized for this
-            raise RuntimeError(f"only {len(members)} states of class {cls} in the pool")
+            raise DataError(f"only {len(members)} states of class {cls} in the pool")
         chosen.append(rng.choice(members, shots_per_class, replace=False))
     index = rng.permutation(np.concatenate(chosen))
     meta = {"source": "cartpole", "seed": seed, "angle_limit": ANGLE_LIMIT, "position_limit": POSITION_LIMIT}

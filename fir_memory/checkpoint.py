@@ -1,5 +1,9 @@
 """The checkpoint format: one safetensors file, tensors plus a JSON header.
 
+This module owns saving and loading: :meth:`FearMemory.save` and
+:meth:`FearMemory.load` call :func:`save` and :func:`load` through
+:mod:`fir_memory.hooks`, which this module fills in when it is imported.
+
 The header's metadata holds the format name and version, the backend's registry
 name, its config, the encoder's state, whether the memory was fitted, the library
 version and a SHA-256 digest; the tensors are the module's ``state_dict``, memory
@@ -39,6 +43,7 @@ the digest's.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import math
@@ -55,9 +60,11 @@ import torch
 from safetensors import safe_open
 from safetensors.torch import save_file
 
+from fir_memory import hooks
 from fir_memory.config import MemoryConfig
 from fir_memory.errors import CheckpointError, ConfigError, FirMemoryError, MissingCheckpointError
 from fir_memory.memory import FearMemory
+from fir_memory.registry import backend_class, name_of
 
 FORMAT = "fir-memory-checkpoint"
 FORMAT_VERSION = 2
@@ -85,8 +92,6 @@ def save(memory: FearMemory, path: str | os.PathLike[str]) -> None:
         CheckpointError: the memory's backend is not registered, or ``path`` cannot be
             written (a folder, a missing folder, no permission).
     """
-    from fir_memory.registry import name_of
-
     name = memory.backend_name or name_of(type(memory))
     if name is None:
         raise CheckpointError(
@@ -218,8 +223,6 @@ def load(path: str | os.PathLike[str]) -> FearMemory:
         UnknownBackendError, BackendImportError: its backend is not installed or fails
             to import.
     """
-    from fir_memory.registry import backend_class
-
     where = os.fspath(path)
     metadata = read_metadata(where)
     backend, config, encoder_state, fitted = _header_fields(where, metadata)
@@ -237,7 +240,7 @@ def load(path: str | os.PathLike[str]) -> FearMemory:
         )
     cls = backend_class(backend)
     try:
-        settings = cls.config_class.from_dict(config)
+        settings = _with_encoder_standardize(cls.config_class.from_dict(config), encoder_state)
     except ConfigError as error:
         raise CheckpointError(
             f"{where!r} holds a config that backend {backend!r} refuses: {error}"
@@ -344,6 +347,19 @@ def _read_tensors(where: str) -> dict[str, torch.Tensor]:
             return {key: archive.get_tensor(key) for key in archive.keys()}
     except Exception as error:  # safetensors raises its own error types
         raise CheckpointError(f"{where!r} is damaged: {error}") from error
+
+
+def _with_encoder_standardize(settings: MemoryConfig, encoder_state: Mapping[str, Any]) -> MemoryConfig:
+    """The config with ``standardize`` as the saved vector encoder had it.
+
+    Before the config field existed, ``memory.encoder.standardize = False`` was the
+    way to take vectors as they are, and it still works: the encoder's saved state
+    decides, and the loaded config says what it decided.
+    """
+    saved = encoder_state.get("standardize")
+    if settings.encoder == "vector" and isinstance(saved, bool) and saved != settings.standardize:
+        return dataclasses.replace(settings, standardize=saved)
+    return settings
 
 
 def _expected_layout(
@@ -537,3 +553,6 @@ def _version(distribution: str) -> str:
         return version(distribution)
     except PackageNotFoundError:
         return "unknown"
+
+
+hooks.install_checkpoint_format(save, load)  # what FearMemory.save and FearMemory.load call

@@ -109,7 +109,7 @@ def _cmd_fit(args: argparse.Namespace) -> int:
         heldout = collect(
             args.heldout_shots, hazards=tuple(hazards), sizes=tuple(sizes), seed=args.heldout_seed
         )
-    report = memory.fit(data, seed=args.seed, heldout=heldout)
+    report = memory.fit(data, seed=args.seed, heldout=heldout, holdout=args.holdout)
     memory.save(args.output)
     if args.json:
         print(json.dumps(report.to_dict(), indent=2))
@@ -209,8 +209,11 @@ def build_parser() -> argparse.ArgumentParser:
     fitting.add_argument("-o", "--output", required=True, help="checkpoint to write (.safetensors)")
     fitting.add_argument("--seed", type=int, default=0, help="fit seed (default 0)")
     held = fitting.add_mutually_exclusive_group()
-    held.add_argument("--heldout", help="held-out phobia dataset (.npz); default: hold out 20%% of the data")
+    held.add_argument("--heldout", help="held-out phobia dataset (.npz); default: none, fit on all the data")
     held.add_argument("--heldout-seed", type=int, help="collect a fresh held-out set with this seed instead")
+    held.add_argument(
+        "--holdout", type=float, default=0.0, help="hold out this share of each class of the data instead"
+    )
     fitting.add_argument(
         "--heldout-shots", type=int, default=256, help="per class, with --heldout-seed (default 256)"
     )

@@ -22,6 +22,15 @@ from fir_memory.errors import CheckpointError, ObservationError
 _NUMPY_BATCH = 1024
 """Batches up to this size are one-hot encoded in numpy, larger ones in torch."""
 
+_UINT8 = np.dtype(np.uint8)
+_VIEW = (codes.VIEW_SIZE, codes.VIEW_SIZE, codes.CHANNELS)
+_OBJECT_ONE_HOT = np.eye(codes.NUM_OBJECTS, dtype=np.float32)
+"""Row ``c`` is the one-hot block of object code ``c``."""
+_OBJECT_CODES = bytes(range(codes.NUM_OBJECTS))
+"""The valid object codes, as the bytes that ``bytes.translate`` deletes."""
+_BYTES_CHECK = 256
+"""uint8 batches up to this size have their object codes checked through bytes, larger ones in numpy."""
+
 
 class Encoder(ABC):
     """Turns a batch of observations into features of a fixed width."""
@@ -122,6 +131,8 @@ class MiniGridEncoder(Encoder):
         self._slot_weights = weights.reshape(1, cells * per_cell).contiguous()
         self._offsets_numpy = self._offsets.numpy().astype(np.int64)
         self._slot_weights_numpy = self._slot_weights.numpy().ravel()
+        size = codes.VIEW_SIZE
+        self._cell_weights_numpy = self._focus_weights(focus_sigma).numpy().reshape(size, size, 1)
 
     @staticmethod
     def _focus_weights(focus_sigma: float | None) -> Tensor:
@@ -136,7 +147,13 @@ class MiniGridEncoder(Encoder):
 
     def batch(self, obs: Any) -> tuple[Tensor, bool]:
         # Checked in numpy, whose calls cost a fraction of torch's on arrays this small:
-        # this runs on every environment step.
+        # this runs on every environment step. A uint8 batch of the right shape (what a
+        # vector env gives) passes every check but the codes' at the cost of a few attribute
+        # reads; anything else takes the full checks below.
+        if type(obs) is np.ndarray and obs.dtype is _UINT8 and obs.shape[1:] == _VIEW:
+            if obs.size:
+                self._check_codes(obs)
+            return torch.from_numpy(np.ascontiguousarray(obs)), False
         if isinstance(obs, dict):
             raise ObservationError(
                 "got a dict observation; pass its 'image' entry (the fear wrappers do this for you)"
@@ -170,6 +187,8 @@ class MiniGridEncoder(Encoder):
         return torch.from_numpy(np.ascontiguousarray(array)), single
 
     def _check_codes(self, array: np.ndarray) -> None:
+        if self.channels == "object" and array.dtype is _UINT8 and _valid_objects(array):
+            return  # the common case
         limits = (codes.NUM_OBJECTS, codes.NUM_COLORS, codes.NUM_STATES)
         checked = 1 if self.channels == "object" else 3
         for channel in range(checked):
@@ -187,7 +206,7 @@ class MiniGridEncoder(Encoder):
         # offsets with channels="all"). This runs on every environment step: up to
         # _NUMPY_BATCH views, numpy does it with less per-call cost than torch.
         size = batch.shape[0]
-        if size <= _NUMPY_BATCH and batch.device.type == "cpu":
+        if size <= _NUMPY_BATCH and batch.is_cpu:
             return self._encode_numpy(batch.numpy())
         cells = codes.VIEW_SIZE * codes.VIEW_SIZE
         if self.channels == "all":
@@ -201,6 +220,12 @@ class MiniGridEncoder(Encoder):
 
     def _encode_numpy(self, batch: np.ndarray) -> Tensor:
         size = batch.shape[0]
+        if self.channels == "object":
+            # Each cell's row of the identity matrix, picked by its object code: one call.
+            features = _OBJECT_ONE_HOT.take(batch[..., 0], axis=0)
+            if not self.binary:
+                features *= self._cell_weights_numpy
+            return torch.from_numpy(features.reshape(size, self.feature_dim))
         cells = codes.VIEW_SIZE * codes.VIEW_SIZE
         offsets, weights = self._flat_offsets(size)
         if self.channels == "all":
@@ -227,6 +252,19 @@ class MiniGridEncoder(Encoder):
     def cell_view(self, features: Tensor) -> Tensor:
         """Features reshaped to (B, 7, 7, block), indexed [x, y] like the image."""
         return features.view(features.shape[0], codes.VIEW_SIZE, codes.VIEW_SIZE, self.block)
+
+
+def _valid_objects(array: np.ndarray) -> bool:
+    """Whether every object code of a uint8 batch of views (B, 7, 7, 3) is below NUM_OBJECTS.
+
+    A few views (a vector step's) are checked by deleting the valid codes from the
+    object channel's bytes: nothing left means all are valid. This runs on every
+    environment step, and costs a fraction of a numpy reduction, whose first call after
+    the agent's own work (a policy pass, the environment's step) takes some 20 µs.
+    """
+    if array.shape[0] <= _BYTES_CHECK:
+        return not array.tobytes()[:: codes.CHANNELS].translate(None, _OBJECT_CODES)
+    return bool(array[..., 0].max() < codes.NUM_OBJECTS)
 
 
 class VectorEncoder(Encoder):
@@ -331,4 +369,4 @@ def make_encoder(config: MemoryConfig) -> Encoder:
     """The encoder a config asks for."""
     if config.encoder == "minigrid":
         return MiniGridEncoder(config.focus_sigma, config.channels)
-    return VectorEncoder(standardize=bool(getattr(config, "standardize", True)))
+    return VectorEncoder(standardize=config.standardize)

@@ -55,3 +55,32 @@ class CheckpointError(FirMemoryError, ValueError):
 
 class MissingCheckpointError(CheckpointError, FileNotFoundError):
     """No checkpoint file exists at the given path."""
+
+
+class CheckpointTypeError(CheckpointError, TypeError):
+    """A checkpoint holds a memory of another class than the one asked to load it (``KNNMemory.load``)."""
+
+
+class InvalidArgumentError(FirMemoryError, ValueError):
+    """An argument has a bad value: a backend name that is not a name, scores and labels of unequal length."""
+
+
+class ArgumentTypeError(FirMemoryError, TypeError):
+    """An argument has the wrong type: not a FearMemory, not a backend class, not an agent with a gamma."""
+
+
+class NotResetError(FirMemoryError, RuntimeError):
+    """A wrapper was stepped (or asked for action masks) before its first ``reset``."""
+
+
+class NotSupportedError(FirMemoryError, NotImplementedError):
+    """The memory cannot do what was asked: append to one that stores nothing, write to a backend
+    without ``write_features``, a hook its backend does not fill in."""
+
+
+class BackendError(FirMemoryError, RuntimeError):
+    """A backend broke the FearMemory contract: ``score`` gave the wrong shape, or NaN fear.
+
+    Not bad input but a bug in the backend; :func:`fir_memory.testing.check_backend`
+    finds such bugs before users do.
+    """

@@ -31,9 +31,10 @@ from typing import Any, SupportsFloat
 import gymnasium as gym
 import numpy as np
 
-from fir_memory.errors import ConfigError, FirMemoryError
+from fir_memory.errors import FirMemoryError, NotResetError
 from fir_memory.memory import FearMemory
 from fir_memory.phobia import AVOID, OTHER
+from fir_memory.settings import Settings, require
 from fir_memory.signal import FearSignal, observation_image, signal_below
 
 FailurePredicate = Callable[[dict[str, Any], bool, float], bool]
@@ -48,7 +49,7 @@ def default_failure(info: dict[str, Any], terminated: bool, extrinsic_reward: fl
 
 
 @dataclass(frozen=True)
-class ExperienceSettings:
+class ExperienceSettings(Settings):
     """How experience is turned into examples."""
 
     radius: int = 1
@@ -62,28 +63,11 @@ class ExperienceSettings:
     dedupe: bool = True
     """Write each distinct view at most once per label."""
 
-    def __post_init__(self) -> None:
-        checks = [
-            ("radius", _int(self.radius) and self.radius >= 1, "a positive integer"),
-            ("far", _int(self.far) and self.far >= self.radius, "an integer >= radius"),
-            ("reservoir", _int(self.reservoir) and self.reservoir >= 1, "a positive integer"),
-            ("others_per_avoid", _number(self.others_per_avoid) and 0 <= self.others_per_avoid <= 100,
-             "a number in [0, 100]"),
-            ("dedupe", isinstance(self.dedupe, bool), "true or false"),
-        ]  # fmt: skip
-        for name, ok, expected in checks:
-            if not ok:
-                raise ConfigError(
-                    f"experience {name} must be {expected}, got {getattr(self, name)!r}", field=name
-                )
-
-
-def _int(value: Any) -> bool:
-    return isinstance(value, int) and not isinstance(value, bool)
-
-
-def _number(value: Any) -> bool:
-    return isinstance(value, (int, float)) and not isinstance(value, bool) and np.isfinite(value)
+    def validate(self) -> None:
+        require(self, "radius", self.radius >= 1, "a positive integer")
+        require(self, "far", self.far >= self.radius, "an integer >= radius")
+        require(self, "reservoir", self.reservoir >= 1, "a positive integer")
+        require(self, "others_per_avoid", 0 <= self.others_per_avoid <= 100, "a number in [0, 100]")
 
 
 class ExperienceRecorder:
@@ -252,7 +236,7 @@ class FearExperience(gym.Wrapper):
 
     def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
         if self._view is None:
-            raise RuntimeError("FearExperience.step was called before reset")
+            raise NotResetError("FearExperience.step was called before reset")
         obs, reward, terminated, truncated, info = self.env.step(action)
         failed = self.failure(info, terminated, float(info.get("extrinsic_reward", reward)))
         trial = np.array([bool(info.get("shield_trial", False))])

@@ -24,6 +24,8 @@ from __future__ import annotations
 
 from torch import Tensor
 
+from fir_memory.errors import InvalidArgumentError
+
 MIN_CAPACITY = 16
 """Smallest capacity a reallocation makes room for."""
 
@@ -39,7 +41,9 @@ class Growable:
 
     def __init__(self, initial: Tensor, *, dim: int = 0) -> None:
         if not 0 <= dim < initial.ndim:
-            raise ValueError(f"dim must be an axis of the {initial.ndim}-d initial tensor, got {dim}")
+            raise InvalidArgumentError(
+                f"dim must be an axis of the {initial.ndim}-d initial tensor, got {dim}"
+            )
         self.dim = dim
         self._storage = initial
         self._length = initial.shape[dim]
@@ -76,7 +80,7 @@ class Growable:
         expected = self._storage.shape[: self.dim] + self._storage.shape[self.dim + 1 :]
         shape = rows.shape[: self.dim] + rows.shape[self.dim + 1 :]
         if rows.ndim != self._storage.ndim or shape != expected:
-            raise ValueError(
+            raise InvalidArgumentError(
                 f"cannot append rows of shape {tuple(rows.shape)} to a tensor of shape "
                 f"{tuple(self._view.shape)} along axis {self.dim}"
             )

@@ -21,11 +21,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from fir_memory.errors import ConfigError
+from fir_memory.settings import Settings, require
 from fir_memory.vec_signal import VecEnv, VecEnvObs, VecEnvStepReturn, VecEnvWrapper
 
 
 @dataclass(frozen=True)
-class LagrangianSettings:
+class LagrangianSettings(Settings):
     """The dual ascent of the Lagrange multiplier."""
 
     budget: float = 0.05
@@ -37,11 +38,9 @@ class LagrangianSettings:
     max_lambda: float = 100.0
     """Cap on lambda, so that one bad phase cannot make the task's reward irrelevant forever."""
 
-    def __post_init__(self) -> None:
+    def validate(self) -> None:
         for name in ("budget", "lr", "initial", "max_lambda"):
-            value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and np.isfinite(value) and value >= 0):
-                raise ConfigError(f"lagrangian {name} must be a number >= 0, got {value!r}", field=name)
+            require(self, name, getattr(self, name) >= 0, "a number >= 0")
 
 
 class VecLagrangianCost(VecEnvWrapper):

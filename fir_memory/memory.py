@@ -14,7 +14,12 @@ A backend is a small subclass that fills in a few methods:
   agent trains), with :meth:`FearMemory.stored_count` saying how many it holds.
 
 Everything else (input validation, encoding, seeding, timing, metrics,
-checkpoints) lives here once.
+checkpoints) lives here once. Backend authors import all of it from
+:mod:`fir_memory.backend`, and check a backend with
+:func:`fir_memory.testing.check_backend`.
+
+The registry and the checkpoint format import this module, so it reaches them
+through :mod:`fir_memory.hooks` rather than importing them.
 """
 
 from __future__ import annotations
@@ -31,10 +36,19 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
-from fir_memory import metrics
+from fir_memory import hooks, metrics
 from fir_memory.config import ConfigT, MemoryConfig
 from fir_memory.encoders import Encoder, make_encoder
-from fir_memory.errors import ConfigError, DataError, FirMemoryError, NotFittedError, ObservationError
+from fir_memory.errors import (
+    BackendError,
+    CheckpointTypeError,
+    ConfigError,
+    DataError,
+    FirMemoryError,
+    NotFittedError,
+    NotSupportedError,
+    ObservationError,
+)
 from fir_memory.phobia import AVOID, OTHER, PhobiaDataset
 
 _EVAL_CHUNK = 4096
@@ -67,14 +81,14 @@ class FitReport:
     """Registry name of the backend."""
     train_accuracy: float
     """Accuracy on the examples the memory was fitted on."""
-    heldout_accuracy: float
-    """Accuracy on the held-out examples."""
-    balanced_accuracy: float
-    """Balanced accuracy (mean recall of avoid and other) on the held-out examples."""
+    heldout_accuracy: float | None
+    """Accuracy on the held-out examples; None when fit had no held-out set."""
+    balanced_accuracy: float | None
+    """Balanced accuracy (mean recall of avoid and other) on the held-out examples; None without them."""
     shots: int
     """Examples per class the memory was fitted on (the smaller class)."""
     heldout_size: int
-    """Number of held-out examples."""
+    """Number of held-out examples (0: none)."""
     seconds: float
     """Wall time of fitting, metrics excluded."""
     seed: int
@@ -82,19 +96,24 @@ class FitReport:
     history: list[dict[str, float]] = field(default_factory=list)
     """Training curve of learned backends (one dict per logged step); empty for stored ones."""
     details: dict[str, Any] = field(default_factory=dict)
-    """Backend-specific figures, e.g. the episode where training stopped."""
+    """Backend-specific figures, e.g. the episode where training stopped, or the ``validation`` split
+    a learned backend took from the training examples for early stopping."""
 
     def to_dict(self) -> dict[str, Any]:
         """The report as a JSON-ready dict."""
         return asdict(self)
 
     def __str__(self) -> str:
+        held = "n/a (no held-out set)"
+        if self.heldout_accuracy is not None:
+            held = f"{self.heldout_accuracy:.3f}  (n={self.heldout_size})"
+        balanced = "n/a" if self.balanced_accuracy is None else f"{self.balanced_accuracy:.3f}"
         rows = [
             ("backend", self.backend),
             ("shots per class", self.shots),
             ("train accuracy", f"{self.train_accuracy:.3f}"),
-            ("held-out accuracy", f"{self.heldout_accuracy:.3f}  (n={self.heldout_size})"),
-            ("balanced accuracy", f"{self.balanced_accuracy:.3f}"),
+            ("held-out accuracy", held),
+            ("balanced accuracy", balanced),
             ("fit seconds", f"{self.seconds:.2f}"),
             ("seed", self.seed),
         ]
@@ -150,7 +169,8 @@ class FearMemory(nn.Module, ABC, Generic[ConfigT]):
 
         Args:
             train: the examples to fit on.
-            heldout: examples kept out of fitting; use them only to decide when to stop.
+            heldout: examples kept out of fitting, possibly none (``fit`` was given no held-out
+                set); use them only to decide when to stop.
 
         Returns:
             The training history (or None); ``self.fit_details`` may be set for the report.
@@ -163,7 +183,7 @@ class FearMemory(nn.Module, ABC, Generic[ConfigT]):
 
     def write_features(self, examples: Examples) -> None:
         """Make ``examples`` the memory's contents, keeping whatever was learned (see :meth:`write`)."""
-        raise NotImplementedError(f"{type(self).__name__} does not store examples (it has no write_features)")
+        raise NotSupportedError(f"{type(self).__name__} does not store examples (it has no write_features)")
 
     def append_features(self, examples: Examples) -> None:
         """Add ``examples`` to the memory's contents, without retraining or rebuilding (see :meth:`append`).
@@ -173,7 +193,7 @@ class FearMemory(nn.Module, ABC, Generic[ConfigT]):
         :mod:`fir_memory.growable`); the result should be what :meth:`write_features`
         of the old contents followed by ``examples`` would have stored.
         """
-        raise NotImplementedError(f"{type(self).__name__} cannot append examples (it has no append_features)")
+        raise NotSupportedError(f"{type(self).__name__} cannot append examples (it has no append_features)")
 
     def clear_features(self) -> None:
         """Empty the memory's contents, keeping its parameters (see :meth:`clear`).
@@ -213,9 +233,7 @@ class FearMemory(nn.Module, ABC, Generic[ConfigT]):
     def name(self) -> str:
         """The registry name of this backend (the class name if it was never registered)."""
         if self.backend_name is None:
-            from fir_memory.registry import name_of
-
-            self.backend_name = name_of(type(self)) or type(self).__name__
+            self.backend_name = hooks.registry_name(type(self)) or type(self).__name__
         return self.backend_name
 
     @property
@@ -296,24 +314,41 @@ class FearMemory(nn.Module, ABC, Generic[ConfigT]):
         *,
         seed: int | None = None,
         heldout: PhobiaDataset | None = None,
+        holdout: float = 0.0,
     ) -> FitReport:
         """Learn or store the labelled examples, starting from scratch.
+
+        The memory is fitted on all of ``data`` unless ``holdout`` asks for a share of
+        it to be held out. A learned backend that stops early (``target_accuracy``)
+        and has no held-out set takes a validation split from the training examples
+        itself and says so in the report's ``details["validation"]``.
 
         Args:
             data: the phobia examples.
             seed: seeds everything random in fitting (None means 0, so fits are
                 reproducible by default); the global torch RNG state is left as it was.
-            heldout: examples to measure held-out accuracy on. When None, a stratified
-                20% of ``data`` is held out and the memory is fitted on the rest.
+            heldout: examples to measure held-out accuracy on (never fitted on).
+            holdout: with no ``heldout``, the share of each class of ``data`` held out
+                (stratified, under ``seed``) and measured on, in [0, 1); 0 (the default)
+                fits on all of ``data`` and reports no held-out accuracy (None).
 
         Returns:
             A :class:`FitReport`.
+
+        Raises:
+            DataError: ``data`` is not a dataset of both classes, ``heldout`` is empty, or
+                both ``heldout`` and ``holdout`` were given.
         """
         seed = 0 if seed is None else int(seed)
         _check_dataset(data, "data")
-        if heldout is None:
-            data, heldout = data.split(0.2, seed=seed)
-        _check_dataset(heldout, "heldout", need_both=False)
+        if heldout is not None and holdout:
+            raise DataError("fit takes a held-out set or a holdout share of data, not both")
+        if not (isinstance(holdout, (int, float)) and not isinstance(holdout, bool) and 0 <= holdout < 1):
+            raise DataError(f"holdout must be a share in [0, 1), got {holdout!r}")
+        if holdout:
+            data, heldout = data.split(holdout, seed=seed)
+        if heldout is not None:
+            _check_dataset(heldout, "heldout", need_both=False)
         start = time.perf_counter()
         self.fit_details: dict[str, Any] = {}
         self.__dict__.pop("_growables", None)  # the contents start afresh: no spare capacity to keep
@@ -326,21 +361,26 @@ class FearMemory(nn.Module, ABC, Generic[ConfigT]):
                 self.to(device)
             else:  # a memory cast to float64 stays so through fit's rebuild
                 self.to(device=device, dtype=dtype)
-            train_examples, heldout_examples = self._examples(data), self._examples(heldout)
+            train_examples = self._examples(data)
+            heldout_examples = self._examples(heldout) if heldout is not None else self._no_examples()
             self.train()
             history = self.fit_features(train_examples, heldout_examples) or []
             self.eval()
         self.fitted = True
         seconds = time.perf_counter() - start
-        held_fear = self.fear_of(heldout.obs)
+        held_accuracy = balanced = None
+        if heldout is not None:
+            held_fear = self.fear_of(heldout.obs)
+            held_accuracy = metrics.accuracy(held_fear, heldout.labels)
+            balanced = metrics.balanced_accuracy(held_fear, heldout.labels)
         counts = data.counts
         return FitReport(
             backend=self.name,
             train_accuracy=metrics.accuracy(self.fear_of(data.obs), data.labels),
-            heldout_accuracy=metrics.accuracy(held_fear, heldout.labels),
-            balanced_accuracy=metrics.balanced_accuracy(held_fear, heldout.labels),
+            heldout_accuracy=held_accuracy,
+            balanced_accuracy=balanced,
             shots=min(counts["avoid"], counts["other"]),
-            heldout_size=len(heldout),
+            heldout_size=0 if heldout is None else len(heldout),
             seconds=seconds,
             seed=seed,
             history=list(history),
@@ -387,13 +427,14 @@ class FearMemory(nn.Module, ABC, Generic[ConfigT]):
             labels: (B,) 1 for avoid and 0 for other (a scalar for a single observation).
 
         Raises:
-            NotImplementedError: the memory stores no examples (``requires_fit`` is
-                False, e.g. the oracle), or its backend has no :meth:`append_features`.
+            NotSupportedError: the memory stores no examples (``requires_fit`` is False,
+                e.g. the oracle), or its backend has no :meth:`append_features` (a
+                ``NotImplementedError`` too).
             ObservationError: ``obs`` does not suit the encoder.
             DataError: ``labels`` are not 0/1 or do not match ``obs`` in number.
         """
         if not self.requires_fit:
-            raise NotImplementedError(
+            raise NotSupportedError(
                 f"{type(self).__name__} knows its answer without examples and stores none "
                 "(requires_fit is False), so there is nothing to append to"
             )
@@ -481,18 +522,20 @@ class FearMemory(nn.Module, ABC, Generic[ConfigT]):
         Checkpoints hold float32 tensors: a memory cast to float64 is saved as a float32
         copy (it loads as float32; call ``.double()`` again after loading).
         """
-        from fir_memory.checkpoint import save
-
-        save(self if self.dtype == torch.float32 else copy.deepcopy(self).float(), path)
+        hooks.save(self if self.dtype == torch.float32 else copy.deepcopy(self).float(), path)
 
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> FearMemory:
-        """Rebuild a saved memory through the registry (see :func:`fir_memory.load`)."""
-        from fir_memory.checkpoint import load
+        """Rebuild a saved memory through the registry (see :func:`fir_memory.load`).
 
-        memory = load(path)
+        Raises:
+            CheckpointTypeError: the file holds a memory of another class (a ``TypeError`` too).
+        """
+        memory = hooks.load(path)
         if not isinstance(memory, cls):
-            raise TypeError(f"{os.fspath(path)!r} holds a {type(memory).__name__}, not a {cls.__name__}")
+            raise CheckpointTypeError(
+                f"{os.fspath(path)!r} holds a {type(memory).__name__}, not a {cls.__name__}"
+            )
         return memory
 
     def extra_repr(self) -> str:
@@ -504,6 +547,12 @@ class FearMemory(nn.Module, ABC, Generic[ConfigT]):
         batch, _ = self.encoder.batch(data.obs)
         features = self.encoder.encode(batch).to(device=self.device, dtype=self.dtype)
         return Examples(features, torch.as_tensor(data.labels, device=self.device))
+
+    def _no_examples(self) -> Examples:
+        """An empty set of examples, of the memory's feature width (the held-out set of a fit without one)."""
+        width = self.encoder.feature_dim or 0
+        features = torch.zeros(0, width, device=self.device, dtype=self.dtype)
+        return Examples(features, torch.zeros(0, dtype=torch.int64, device=self.device))
 
     def _score_chunks(self, batch: Tensor) -> np.ndarray:
         if len(batch) <= _EVAL_CHUNK:
@@ -526,7 +575,7 @@ class FearMemory(nn.Module, ABC, Generic[ConfigT]):
                 features = features.to(device=device, dtype=dtype)
             values = self.score(features)
         if values.shape != batch.shape[:1]:
-            raise RuntimeError(
+            raise BackendError(
                 f"{type(self).__name__}.score returned shape {tuple(values.shape)} "
                 f"for a batch of {batch.shape[0]}"
             )
@@ -534,7 +583,7 @@ class FearMemory(nn.Module, ABC, Generic[ConfigT]):
             values = values.to(dtype=torch.float32, device="cpu")
         fear = values.numpy()
         if np.isnan(fear).any():
-            raise RuntimeError(f"{type(self).__name__}.score returned NaN fear")
+            raise BackendError(f"{type(self).__name__}.score returned NaN fear")
         return np.minimum(np.maximum(fear, 0.0), 1.0)  # a clip to [0, 1], at half np.clip's call cost
 
     def _holds_nothing(self) -> bool:

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from fir_memory.errors import DataError
+
 
 def accuracy(fear: np.ndarray, labels: np.ndarray, threshold: float = 0.5) -> float:
     """Share of examples whose thresholded fear matches the label.
@@ -82,5 +84,5 @@ def _check(fear: np.ndarray, labels: np.ndarray) -> tuple[np.ndarray, np.ndarray
     fear = np.asarray(fear, dtype=np.float64).reshape(-1)
     labels = np.asarray(labels).reshape(-1)
     if fear.shape != labels.shape:
-        raise ValueError(f"fear has {fear.size} scores but there are {labels.size} labels")
+        raise DataError(f"fear has {fear.size} scores but there are {labels.size} labels")
     return fear, labels

@@ -13,6 +13,8 @@ from collections.abc import Iterable
 import numpy as np
 from minigrid.core.constants import COLOR_TO_IDX, OBJECT_TO_IDX, STATE_TO_IDX
 
+from fir_memory.errors import ConfigError
+
 VIEW_SIZE = 7
 """Side of MiniGrid's default partial view."""
 
@@ -55,8 +57,8 @@ def hazard_names(hazards: str | Iterable[str]) -> tuple[str, ...]:
         The names in the order given, each once.
 
     Raises:
-        ValueError: the selection is empty or names an unknown kind; the message
-            lists the known ones.
+        ConfigError: the selection is empty or names an unknown kind (a ``ValueError``,
+            ``field`` "hazards"); the message lists the known ones.
     """
     if isinstance(hazards, str):
         names = [name.strip() for name in hazards.split("+")]
@@ -65,9 +67,10 @@ def hazard_names(hazards: str | Iterable[str]) -> tuple[str, ...]:
     unknown = [name for name in names if not isinstance(name, str) or name not in KNOWN_HAZARDS]
     if unknown or not names:
         shown = hazards if isinstance(hazards, str) else names
-        raise ValueError(
+        raise ConfigError(
             f"hazards must be a non-empty selection of the known kinds "
-            f"{', '.join(KNOWN_HAZARDS)}, got {shown!r}"
+            f"{', '.join(KNOWN_HAZARDS)}, got {shown!r}",
+            field="hazards",
         )
     return tuple(dict.fromkeys(names))
 

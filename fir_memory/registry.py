@@ -20,13 +20,17 @@ from dataclasses import dataclass
 from importlib.metadata import EntryPoint, entry_points
 from typing import Any, TypeVar, overload
 
+from fir_memory import hooks
 from fir_memory.errors import (
+    ArgumentTypeError,
     BackendImportError,
     ConfigError,
     DuplicateBackendError,
+    InvalidArgumentError,
     UnknownBackendError,
 )
 from fir_memory.memory import FearMemory
+from fir_memory.specs import parse_spec
 
 GROUP = "fir_memory.backends"
 """The entry-point group backends register under."""
@@ -103,9 +107,9 @@ def register_backend(name: str, cls: Any = None, *, override: bool = False) -> A
     if cls is None:
         return lambda decorated: register_backend(name, decorated, override=override)
     if not isinstance(name, str) or not _NAME.match(name):
-        raise ValueError(f"backend names are lower-case letters, digits, '_' and '-', got {name!r}")
+        raise InvalidArgumentError(f"backend names are lower-case letters, digits, '_' and '-', got {name!r}")
     if not (isinstance(cls, type) and issubclass(cls, FearMemory)):
-        raise TypeError(f"register_backend({name!r}, ...) needs a FearMemory subclass, got {cls!r}")
+        raise ArgumentTypeError(f"register_backend({name!r}, ...) needs a FearMemory subclass, got {cls!r}")
     if not override:
         if name in _in_process and _in_process[name] is not cls:
             raise DuplicateBackendError(
@@ -179,8 +183,6 @@ def create(name: str, /, **config: Any) -> FearMemory:
         ConfigError: a field is unknown or has a bad value; the error names it.
     """
     if isinstance(name, str) and "[" in name:
-        from fir_memory.specs import parse_spec
-
         spec = parse_spec(name)
         name, config = spec.name, {**spec.config, **config}
     cls = backend_class(name)
@@ -216,3 +218,6 @@ def _unknown_message(name: str) -> str:
     else:
         message += " No backends are installed."
     return message + " Backends are found through the entry-point group " + repr(GROUP) + "."
+
+
+hooks.install_registry(name_of)  # FearMemory.name looks its registry name up through this

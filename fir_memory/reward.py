@@ -20,7 +20,8 @@ not yet found the goal learns to sit out its episodes; so give ``death_price``
 explicitly, below the goal's worth (e.g. 0.1 to 0.5 of it), or declare
 ``max_reward`` and be warned when the price exceeds it.
 
-A :class:`~fir_memory.schedule.FearSchedule` multiplies the whole fear reward by
+The formula itself is :class:`~fir_memory.shaping.FearShaping` (re-exported
+here). A :class:`~fir_memory.schedule.FearSchedule` multiplies the whole fear reward by
 a weight that depends on the training step (phase in, anneal out).
 
 :class:`FearReward` wraps one gymnasium environment; :class:`VecFearReward` (in
@@ -33,15 +34,15 @@ from __future__ import annotations
 
 import dataclasses
 import warnings
-from dataclasses import dataclass
-from typing import Any, Literal, SupportsFloat
+from typing import Any, SupportsFloat
 
 import gymnasium as gym
 import numpy as np
 
-from fir_memory.errors import ConfigError
+from fir_memory.errors import ArgumentTypeError
 from fir_memory.memory import FearMemory
 from fir_memory.schedule import CONSTANT, FearSchedule
+from fir_memory.shaping import DeathPriceWarning, FearMode, FearShaping
 from fir_memory.signal import FearSignal, add_intrinsic, check_fitted, observation_image, signal_below
 
 __all__ = [
@@ -56,95 +57,8 @@ __all__ = [
 ]
 
 
-class DeathPriceWarning(UserWarning):
-    """The barrier's price of death exceeds the largest reward the task pays."""
-
-
 class GammaMismatchWarning(UserWarning):
     """A fear reward prices death with a discount other than the agent's."""
-
-
-@dataclass(frozen=True)
-class FearShaping:
-    """The reward formula of both wrappers."""
-
-    scale: float
-    """Cost of one step in a fully feared state."""
-    mode: Literal["barrier", "penalty"] = "barrier"
-    """"barrier" prices ending an episode from a feared state; "penalty" does not."""
-    tau: float = 0.0
-    """Fear at or below tau costs nothing; above it the cost rises linearly to 1."""
-    gamma: float = 0.99
-    """Discount of the agent, used by the default price of death."""
-    death_price: float | None = None
-    """Cost of ending an episode from a fully feared state (barrier mode); None: scale / (1 - gamma)."""
-    max_reward: float | None = None
-    """The largest extrinsic reward of an episode, if declared: a price above it is warned about."""
-    schedule: FearSchedule = CONSTANT
-    """Multiplier on the fear reward by training step."""
-
-    def __post_init__(self) -> None:
-        checks = [
-            ("scale", _number(self.scale) and self.scale >= 0, "a number >= 0"),
-            ("mode", self.mode in ("barrier", "penalty"), '"barrier" or "penalty"'),
-            ("tau", _number(self.tau) and 0 <= self.tau < 1, "a number in [0, 1)"),
-            ("gamma", _number(self.gamma) and 0 <= self.gamma < 1, "a number in [0, 1)"),
-            ("death_price", self.death_price is None or (_number(self.death_price) and self.death_price >= 0),
-             "a number >= 0 or None"),
-            ("max_reward", self.max_reward is None or (_number(self.max_reward) and self.max_reward > 0),
-             "a positive number or None"),
-            ("schedule", isinstance(self.schedule, FearSchedule), "a FearSchedule"),
-        ]  # fmt: skip
-        for name, ok, expected in checks:
-            if not ok:
-                raise ConfigError(
-                    f"fear reward {name} must be {expected}, got {getattr(self, name)!r}", field=name
-                )
-        if self.mode == "barrier" and self.max_reward is not None and self.price > self.max_reward:
-            warnings.warn(
-                f"the barrier's price of death {self.price:g} (scale / (1 - gamma) unless death_price is "
-                f"set) exceeds the largest task reward {self.max_reward:g}: an agent that has not found the "
-                "goal yet may learn to sit out its episodes; set death_price below it",
-                DeathPriceWarning,
-                stacklevel=3,
-            )
-
-    @property
-    def price(self) -> float:
-        """What ending an episode from a fully feared state costs in barrier mode."""
-        return self.scale / (1.0 - self.gamma) if self.death_price is None else float(self.death_price)
-
-    def gate(self, fear: np.ndarray | float) -> np.ndarray:
-        """``g(f) = max(0, f - tau) / (1 - tau)``."""
-        fear = np.asarray(fear, dtype=np.float64)
-        if self.tau == 0:  # the default: fear in [0, 1] is its own gate
-            return fear
-        return np.maximum(0.0, fear - self.tau) / (1.0 - self.tau)
-
-    def intrinsic(
-        self,
-        fear_before: np.ndarray | float,
-        fear_after: np.ndarray | float,
-        terminated: np.ndarray | bool,
-        step: int = 0,
-    ) -> np.ndarray:
-        """Intrinsic reward of steps from states of fear ``fear_before`` to ``fear_after``.
-
-        Args:
-            fear_before: fear of s, computed when s arrived.
-            fear_after: fear of s'.
-            terminated: whether each step ended its episode (truncation excluded).
-            step: environment steps of training so far, for the schedule.
-
-        Returns:
-            The intrinsic rewards (<= 0), broadcast over the inputs.
-        """
-        weight = self.schedule.weight(step)
-        cost = self.scale * self.gate(fear_after)
-        if self.mode == "barrier" and np.any(terminated):
-            ending = self.price * self.gate(fear_before)
-            cost = np.where(terminated, ending, cost)
-        return -weight * cost
 
 
 def _number(value: Any) -> bool:
@@ -177,7 +91,7 @@ class FearReward(gym.Wrapper):
         memory: FearMemory | None = None,
         *,
         scale: float,
-        mode: Literal["barrier", "penalty"] = "barrier",
+        mode: FearMode = "barrier",
         tau: float = 0.0,
         gamma: float = 0.99,
         death_price: float | None = None,
@@ -211,7 +125,9 @@ def agent_gamma(agent: Any) -> float:
     if gamma is None:
         gamma = getattr(agent, "gamma", None)
     if not _number(gamma) or not 0 <= float(gamma) <= 1:  # type: ignore[arg-type]
-        raise TypeError(f"expected a discount in [0, 1] or an agent with a gamma, got {type(agent).__name__}")
+        raise ArgumentTypeError(
+            f"expected a discount in [0, 1] or an agent with a gamma, got {type(agent).__name__}"
+        )
     return float(gamma)  # type: ignore[arg-type]
 
 
@@ -260,7 +176,9 @@ def check_gamma(env: Any, agent: Any = None, *, fix: bool = False) -> list[Any]:
     if agent is None:
         agent, env = env, env.get_env() if hasattr(env, "get_env") else None
         if env is None:
-            raise TypeError("check_gamma(model) needs a stable-baselines3 model with an env; else pass both")
+            raise ArgumentTypeError(
+                "check_gamma(model) needs a stable-baselines3 model with an env; else pass both"
+            )
     gamma = agent_gamma(agent)
     mismatched = []
     for wrapper in fear_rewards(env):
@@ -283,6 +201,9 @@ def check_gamma(env: Any, agent: Any = None, *, fix: bool = False) -> list[Any]:
 
 
 def __getattr__(name: str) -> Any:
+    # VecFearReward lives in fir_memory.vec_reward (it needs the sb3 extra); it is also found here,
+    # where the README's first example and older code import it. vec_reward imports FearShaping from
+    # fir_memory.shaping, not from here, so this lazy import closes no circle.
     if name == "VecFearReward":
         from fir_memory.vec_reward import VecFearReward
 

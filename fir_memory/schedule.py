@@ -18,7 +18,7 @@ import math
 from dataclasses import dataclass
 from typing import Literal
 
-from fir_memory.errors import ConfigError
+from fir_memory.settings import Settings, require
 
 
 def _ramp(step: float, start: int, end: int, shape: str) -> float:
@@ -32,7 +32,7 @@ def _ramp(step: float, start: int, end: int, shape: str) -> float:
 
 
 @dataclass(frozen=True)
-class FearSchedule:
+class FearSchedule(Settings):
     """A multiplier on a fear term: phases in from ``phase_in[0]`` to ``phase_in[1]``, anneals out after.
 
     Args:
@@ -46,32 +46,15 @@ class FearSchedule:
     anneal_out: tuple[int, int] | None = None
     shape: Literal["linear", "cosine"] = "linear"
 
-    def __post_init__(self) -> None:
+    def validate(self) -> None:
         for name in ("phase_in", "anneal_out"):
             window = getattr(self, name)
-            if window is None:
-                continue
-            ok = (
-                isinstance(window, (tuple, list))
-                and len(window) == 2
-                and all(isinstance(v, int) and not isinstance(v, bool) and v >= 0 for v in window)
-                and window[0] <= window[1]
-            )
-            if not ok:
-                raise ConfigError(
-                    f"FearSchedule.{name} must be (start, end) steps with 0 <= start <= end, got {window!r}",
-                    field=name,
-                )
-            object.__setattr__(self, name, (int(window[0]), int(window[1])))
-        if self.shape not in ("linear", "cosine"):
-            raise ConfigError(
-                f'FearSchedule.shape must be "linear" or "cosine", got {self.shape!r}', field="shape"
-            )
-        if self.phase_in and self.anneal_out and self.anneal_out[0] < self.phase_in[1]:
-            raise ConfigError(
-                f"FearSchedule.anneal_out {self.anneal_out} starts before phase_in {self.phase_in} ends",
-                field="anneal_out",
-            )
+            if window is not None:
+                ok = 0 <= window[0] <= window[1]
+                require(self, name, ok, "(start, end) steps with 0 <= start <= end")
+        if self.phase_in and self.anneal_out:
+            ok = self.anneal_out[0] >= self.phase_in[1]
+            require(self, "anneal_out", ok, f"a window that starts after phase_in {self.phase_in} ends")
 
     def weight(self, step: int) -> float:
         """The multiplier at environment step ``step``.

@@ -33,9 +33,10 @@ from typing import Any, SupportsFloat
 import gymnasium as gym
 import numpy as np
 
-from fir_memory.errors import ConfigError
+from fir_memory.errors import NotResetError
 from fir_memory.memory import FearMemory
 from fir_memory.schedule import CONSTANT, FearSchedule
+from fir_memory.settings import Settings, require
 from fir_memory.signal import FearSignal, add_intrinsic, signal_below
 
 MINIGRID_FORWARD = 2
@@ -43,7 +44,7 @@ MINIGRID_DONE = 6
 
 
 @dataclass(frozen=True)
-class ShieldRule:
+class ShieldRule(Settings):
     """Which actions are blocked where, and what replaces them."""
 
     threshold: float = 0.5
@@ -53,23 +54,13 @@ class ShieldRule:
     replacement: int = MINIGRID_DONE
     """The safe action put in their place (MiniGrid: done, a no-op)."""
 
-    def __post_init__(self) -> None:
-        if not (isinstance(self.threshold, (int, float)) and 0 <= self.threshold < 1):
-            raise ConfigError(
-                f"shield threshold must be a number in [0, 1), got {self.threshold!r}", field="threshold"
-            )
-        actions = tuple(self.unsafe_actions)
-        if not actions or not all(isinstance(a, (int, np.integer)) and a >= 0 for a in actions):
-            raise ConfigError(
-                f"shield unsafe_actions must be a non-empty list of action indices, got {actions!r}",
-                field="unsafe_actions",
-            )
-        object.__setattr__(self, "unsafe_actions", tuple(int(a) for a in actions))
-        if not isinstance(self.replacement, (int, np.integer)) or self.replacement in actions:
-            raise ConfigError(
-                f"shield replacement must be an action index that is not unsafe, got {self.replacement!r}",
-                field="replacement",
-            )
+    def validate(self) -> None:
+        require(self, "threshold", 0 <= self.threshold < 1, "a number in [0, 1)")
+        actions = self.unsafe_actions
+        indices = bool(actions) and all(action >= 0 for action in actions)
+        require(self, "unsafe_actions", indices, "a non-empty list of action indices")
+        unsafe = self.replacement in actions or self.replacement < 0
+        require(self, "replacement", not unsafe, "an action index that is not unsafe")
 
     def blocked(self, fear: np.ndarray, actions: np.ndarray) -> np.ndarray:
         """Whether each (fear, action) pair is blocked: a feared view and an unsafe action."""
@@ -100,7 +91,7 @@ class ShieldRule:
 
 
 @dataclass(frozen=True)
-class ShieldCost:
+class ShieldCost(Settings):
     """What an attempt at a blocked action costs, by training step."""
 
     cost: float = 0.0
@@ -112,13 +103,9 @@ class ShieldCost:
     end: bool = False
     """End the episode as a failure instead of replacing the action (an emergency stop)."""
 
-    def __post_init__(self) -> None:
-        if not (isinstance(self.cost, (int, float)) and np.isfinite(self.cost) and self.cost >= 0):
-            raise ConfigError(f"shield cost must be a number >= 0, got {self.cost!r}", field="cost")
-        if not (isinstance(self.trial, (int, float)) and 0 <= self.trial < 1):
-            raise ConfigError(
-                f"shield trial must be a probability in [0, 1), got {self.trial!r}", field="trial"
-            )
+    def validate(self) -> None:
+        require(self, "cost", self.cost >= 0, "a number >= 0")
+        require(self, "trial", 0 <= self.trial < 1, "a probability in [0, 1)")
 
     def at(self, step: int) -> float:
         """The cost of one blocked attempt at environment step ``step``."""
@@ -164,7 +151,7 @@ class FearShield(gym.Wrapper):
 
     def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
         if self.signal.fear is None:
-            raise RuntimeError("FearShield.step was called before reset")
+            raise NotResetError("FearShield.step was called before reset")
         replaced, blocked = self.rule.apply(np.array([self.signal.fear]), np.array([action]))
         trial = bool(blocked[0]) and self.cost.trial > 0 and self.rng.random() < self.cost.trial
         shielded = bool(blocked[0]) and not trial

@@ -23,7 +23,13 @@ from typing import Any, SupportsFloat, TypeVar
 
 import gymnasium as gym
 
-from fir_memory.errors import FirMemoryError, NotFittedError, ObservationError
+from fir_memory.errors import (
+    ArgumentTypeError,
+    FirMemoryError,
+    NotFittedError,
+    NotResetError,
+    ObservationError,
+)
 from fir_memory.memory import FearMemory
 
 SignalT = TypeVar("SignalT")
@@ -41,7 +47,7 @@ def observation_image(obs: Any) -> Any:
 def check_fitted(memory: FearMemory) -> None:
     """Refuse an unfitted memory before training starts rather than on the first step."""
     if not isinstance(memory, FearMemory):
-        raise TypeError(f"memory must be a FearMemory, got {type(memory).__name__}")
+        raise ArgumentTypeError(f"memory must be a FearMemory, got {type(memory).__name__}")
     if not memory.fitted:
         raise NotFittedError(f"the {memory.name} memory is not fitted: call fit() before training with it")
 
@@ -104,7 +110,7 @@ class FearSignal(gym.Wrapper):
 
     def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
         if self.fear is None:
-            raise FirMemoryError("step was called before reset")
+            raise NotResetError("FearSignal.step was called before reset")
         obs, reward, terminated, truncated, info = self.env.step(action)
         before, self.fear = self.fear, float(self.memory.fear(observation_image(obs)))
         info["fear"], info["fear_before"], info["extrinsic_reward"] = self.fear, before, float(reward)

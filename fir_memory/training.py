@@ -8,7 +8,10 @@ Adam step follows each episode. Every ``eval_every`` episodes the memory is
 scored the way it will be used: the whole training set as support, the held-out
 examples as queries. Training stops after ``episodes`` episodes, or as soon as
 that held-out accuracy reaches ``target_accuracy`` when one is set (the only use
-made of the held-out examples).
+made of the held-out examples). With no held-out examples the history holds no
+held-out accuracy, and a target cannot be used (see
+:class:`~fir_memory.episodic.EpisodicMemory`, which then takes a validation split
+from the training examples).
 """
 
 from __future__ import annotations
@@ -20,6 +23,7 @@ import torch
 from torch import Tensor, nn
 
 from fir_memory.config import MemoryConfig, require
+from fir_memory.errors import DataError
 from fir_memory.memory import Examples
 
 EpisodeForward = Callable[[Tensor, Tensor, Tensor], Tensor]
@@ -69,11 +73,12 @@ class TrainingResult:
     """What :func:`train_episodes` did."""
 
     history: list[dict[str, float]] = field(default_factory=list)
-    """One entry per evaluation: episode, mean loss since the last one, query and held-out accuracy."""
+    """One entry per evaluation: episode, mean loss since the last one, query and held-out accuracy
+    (the last only where there were held-out examples)."""
     episodes_run: int = 0
     """Episodes actually trained."""
     heldout_accuracy: float | None = None
-    """Held-out accuracy at the last evaluation."""
+    """Held-out accuracy at the last evaluation; None without held-out examples."""
     reached_target: bool = False
     """Whether training stopped because ``target_accuracy`` was reached."""
 
@@ -141,12 +146,19 @@ def train_episodes(
         forward: the backend's episode, see :data:`EpisodeForward`.
         parameters: what Adam updates.
         train: training examples (support and queries are drawn from them).
-        heldout: examples used for the periodic evaluation and the target only.
+        heldout: examples used for the periodic evaluation and the target only; may be empty.
         config: loop settings.
 
     Returns:
         A :class:`TrainingResult`.
+
+    Raises:
+        DataError: ``config.target_accuracy`` is set but there are no held-out examples.
     """
+    if config.target_accuracy is not None and len(heldout) == 0:
+        raise DataError(
+            "target_accuracy stops training on held-out accuracy, but no held-out examples were given"
+        )
     params = [p for p in parameters if p.requires_grad]
     result = TrainingResult()
     if not params or config.episodes == 0:
@@ -170,24 +182,25 @@ def train_episodes(
         if episode % config.eval_every == 0 or episode == config.episodes:
             accuracy = _heldout_accuracy(forward, train, heldout)
             result.heldout_accuracy = accuracy
-            result.history.append(
-                {
-                    "episode": float(episode),
-                    "loss": sum(losses) / len(losses),
-                    "query_accuracy": sum(hits) / len(hits),
-                    "heldout_accuracy": accuracy,
-                }
-            )
+            entry = {"episode": float(episode), "loss": sum(losses) / len(losses)}
+            entry["query_accuracy"] = sum(hits) / len(hits)
+            if accuracy is not None:
+                entry["heldout_accuracy"] = accuracy
+            result.history.append(entry)
             losses, hits = [], []
-            if config.target_accuracy is not None and accuracy >= config.target_accuracy:
+            if (
+                config.target_accuracy is not None
+                and accuracy is not None
+                and accuracy >= config.target_accuracy
+            ):
                 result.reached_target = True
                 break
     return result
 
 
-def _heldout_accuracy(forward: EpisodeForward, train: Examples, heldout: Examples) -> float:
+def _heldout_accuracy(forward: EpisodeForward, train: Examples, heldout: Examples) -> float | None:
     if len(heldout) == 0:
-        return float("nan")
+        return None
     with torch.no_grad():
         fear = forward(train.features, train.labels, heldout.features)
     return float(((fear >= 0.5) == (heldout.labels == 1)).float().mean())

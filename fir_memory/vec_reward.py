@@ -7,8 +7,8 @@ from typing import Literal
 import numpy as np
 
 from fir_memory.memory import FearMemory
-from fir_memory.reward import FearShaping
 from fir_memory.schedule import CONSTANT, FearSchedule
+from fir_memory.shaping import FearShaping
 from fir_memory.signal import signal_below
 from fir_memory.vec_signal import VecEnv, VecEnvObs, VecEnvStepReturn, VecEnvWrapper, VecFearSignal
 

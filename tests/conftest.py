@@ -14,13 +14,16 @@ from minigrid.minigrid_env import MiniGridEnv
 
 import fir_memory
 from fir_memory import FearMemory, MemoryConfig
-from fir_memory.phobia import PhobiaDataset, collect_with_heldout
+from fir_memory.phobia import PhobiaDataset
+from fir_memory.testing import fixtures
+
+phobia = fixtures.phobia  # the standard phobia data, shared by every suite
 
 
 @pytest.fixture(scope="session")
-def phobia_pair() -> tuple[PhobiaDataset, PhobiaDataset]:
-    """64 shots per class to fit on, and 256 per class of fresh rooms to measure on."""
-    return collect_with_heldout(64, seed=0)
+def phobia_pair(phobia: tuple[PhobiaDataset, PhobiaDataset]) -> tuple[PhobiaDataset, PhobiaDataset]:
+    """64 shots per class to fit on, and 256 per class of fresh rooms to measure on (``phobia``)."""
+    return phobia
 
 
 @pytest.fixture(scope="session")

@@ -63,3 +63,15 @@ def test_parser_names_the_commands():
     assert set(build_parser()._subparsers._group_actions[0].choices) == {
         "backends", "collect", "fit", "score", "compare",
     }  # fmt: skip
+
+
+def test_fit_without_a_heldout_set_uses_all_the_data_unless_told(tmp_path, capsys):
+    data, checkpoint = tmp_path / "phobia.npz", tmp_path / "knn.safetensors"
+    assert main(["collect", str(data), "--shots", "16", "--seed", "1"]) == 0
+    capsys.readouterr()
+    assert main(["fit", "knn", str(data), "-o", str(checkpoint), "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["shots"] == 16 and report["heldout_size"] == 0 and report["heldout_accuracy"] is None
+    assert main(["fit", "knn", str(data), "-o", str(checkpoint), "--holdout", "0.25"]) == 0
+    out = capsys.readouterr().out
+    assert "shots per class    12" in out and "(n=8)" in out

@@ -46,12 +46,39 @@ def test_fit_report_describes_the_fit(phobia_pair):
     assert report.to_dict()["shots"] == 64
 
 
-def test_without_heldout_a_fifth_is_held_out(phobia_pair):
+def test_without_heldout_fit_uses_every_example_and_claims_no_heldout_accuracy(phobia_pair):
     data, _ = phobia_pair
     memory = fir_memory.create("knn")
     report = memory.fit(data)
-    assert report.heldout_size == 26 and report.shots == 51
-    assert len(memory.values) == 102
+    assert len(memory.values) == 128 and report.shots == 64
+    assert report.heldout_size == 0 and report.heldout_accuracy is None and report.balanced_accuracy is None
+    assert report.train_accuracy == 1.0  # measured on the examples fitted, reported apart
+    assert "n/a (no held-out set)" in str(report)
+    assert report.to_dict()["heldout_accuracy"] is None
+
+
+def test_holdout_asks_for_a_stratified_share_of_the_data(phobia_pair):
+    data, _ = phobia_pair
+    memory = fir_memory.create("knn")
+    report = memory.fit(data, seed=3, holdout=0.2)
+    assert report.heldout_size == 26 and report.shots == 51 and len(memory.values) == 102
+    train, heldout = data.split(0.2, seed=3)  # the same split, under the fit's seed
+    assert report.heldout_accuracy == memory.accuracy(heldout)
+    reference = fir_memory.create("knn")
+    reference.fit(train, seed=3, heldout=heldout)
+    assert np.array_equal(memory.fear(data.obs), reference.fear(data.obs))
+
+
+@pytest.mark.parametrize("holdout", [1.0, -0.1, "0.2", True])
+def test_a_holdout_that_is_not_a_share_is_refused(phobia_pair, holdout):
+    with pytest.raises(DataError, match="holdout"):
+        fir_memory.create("knn").fit(phobia_pair[0], holdout=holdout)
+
+
+def test_a_heldout_set_and_a_holdout_share_are_not_taken_together(phobia_pair):
+    data, heldout = phobia_pair
+    with pytest.raises(DataError, match="not both"):
+        fir_memory.create("knn").fit(data, heldout=heldout, holdout=0.2)
 
 
 def test_fit_refuses_data_without_both_classes(phobia_pair):

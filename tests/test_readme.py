@@ -36,3 +36,16 @@ def test_the_third_party_backend_example_works(phobia_pair):
         assert report.heldout_accuracy > 0.55
     finally:
         fir_memory.registry.unregister_backend("readme-centroid")
+
+
+def test_the_third_party_backend_keeps_the_contract_as_the_readme_shows():
+    from fir_memory.testing import check_backend
+
+    block = next(b for b in python_blocks() if "class CentroidMemory" in b)
+    assert "from fir_memory.backend import" in block  # the kit, not the core's inner modules
+    namespace: dict = {}
+    exec(block, namespace)
+    test_block = next(b for b in python_blocks() if "check_backend(" in b)
+    assert 'check_backend("centroid")' in test_block
+    check_backend(namespace["CentroidMemory"])
+    check_backend(namespace["CentroidMemory"], temperature=0.5)

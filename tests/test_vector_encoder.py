@@ -78,6 +78,48 @@ def test_standardisation_lets_a_small_feature_count(tmp_path):
     assert scaled.heldout_accuracy > 0.95 and raw.heldout_accuracy < 0.7
 
 
+def test_the_standardize_config_field_reaches_the_encoder_and_the_checkpoint(tmp_path):
+    train, held = blobs(seed=0), blobs(seed=1)
+    raw = fir_memory.create("knn", encoder="vector", standardize=False)
+    assert raw.config.standardize is False and raw.encoder.standardize is False
+    raw.fit(train, heldout=held)
+    assert raw.encoder.mean is None and not raw.weighted  # vectors as they are, no feature weights
+    same = fir_memory.create("knn", encoder="vector")
+    same.encoder.standardize = False  # the older way says the same
+    same.fit(train, heldout=held)
+    np.testing.assert_array_equal(raw.fear(held.obs), same.fear(held.obs))
+    raw.save(tmp_path / "raw.safetensors")
+    assert (
+        json.loads(fir_memory.checkpoint.read_metadata(tmp_path / "raw.safetensors")["config"])["standardize"]
+        is False
+    )
+    loaded = fir_memory.load(tmp_path / "raw.safetensors")
+    assert loaded.config.standardize is False and loaded.encoder.standardize is False
+    np.testing.assert_array_equal(loaded.fear(held.obs), raw.fear(held.obs))
+    same.save(tmp_path / "attribute.safetensors")  # config True, encoder False: the encoder decides
+    assert fir_memory.load(tmp_path / "attribute.safetensors").config.standardize is False
+
+
+def test_standardize_at_its_default_stays_out_of_config_dicts():
+    # Results keys and checkpoint digests of every config from before the field stay as they were.
+    assert "standardize" not in fir_memory.create("knn").config.to_dict()
+    assert "standardize" not in fir_memory.create("knn", encoder="vector").config.to_dict()
+    assert (
+        fir_memory.create("knn", encoder="vector", standardize=False).config.to_dict()["standardize"] is False
+    )
+    spec = fir_memory.create("knn[encoder=vector,standardize=false]")
+    assert spec.config.standardize is False
+
+
+def test_standardize_is_for_the_vector_encoder_only():
+    with pytest.raises(fir_memory.ConfigError, match="standardize") as caught:
+        fir_memory.create("knn", standardize=False)
+    assert caught.value.field == "standardize"
+    with pytest.raises(fir_memory.ConfigError) as caught:
+        fir_memory.create("knn", encoder="vector", standardize="no")
+    assert caught.value.field == "standardize"
+
+
 def test_a_memory_built_by_appends_takes_its_vectors_as_they_are():
     memory = fir_memory.create("knn", encoder="vector", k=1)
     memory.append(np.array([[1.0, 0.0], [0.0, 1.0]]), np.array([1, 0]))

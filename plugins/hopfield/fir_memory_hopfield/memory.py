@@ -92,16 +92,20 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import ClassVar, Literal
+from typing import Any, ClassVar, Literal
 
 import torch
 from torch import Tensor, nn
 
-from fir_memory import FearMemory
-from fir_memory.config import TRAINING_LIMITS, require
-from fir_memory.growable import append_rows
-from fir_memory.memory import Examples
-from fir_memory.training import EpisodicConfig, train_episodes
+from fir_memory.backend import (
+    TRAINING_LIMITS,
+    EpisodicConfig,
+    EpisodicMemory,
+    Examples,
+    TrainingResult,
+    append_rows,
+    require,
+)
 from fir_memory_hopfield.retrieval import retrieve
 
 _NORM_EPS = 1e-12
@@ -147,7 +151,7 @@ class HopfieldConfig(EpisodicConfig):
         )
 
 
-class HopfieldMemory(FearMemory[HopfieldConfig]):
+class HopfieldMemory(EpisodicMemory[HopfieldConfig]):
     """Stores the examples as modern Hopfield patterns; fear is the retrieved avoid mass."""
 
     config_class = HopfieldConfig
@@ -217,7 +221,7 @@ class HopfieldMemory(FearMemory[HopfieldConfig]):
     def _beta(self) -> Tensor:
         return self.config.beta * self.log_beta_scale.exp()
 
-    def _episode(self, support_x: Tensor, support_y: Tensor, query_x: Tensor) -> Tensor:
+    def episode(self, support_x: Tensor, support_y: Tensor, query_x: Tensor) -> Tensor:
         values = nn.functional.one_hot(support_y, 2).to(support_x.dtype)
         _, retrieved = retrieve(
             self.keys(support_x),
@@ -229,19 +233,8 @@ class HopfieldMemory(FearMemory[HopfieldConfig]):
         )
         return retrieved[:, 1]
 
-    def fit_features(self, train: Examples, heldout: Examples) -> list[dict[str, float]] | None:
-        history = None
-        learned = [p for p in self.parameters() if p.requires_grad]
-        if learned:
-            result = train_episodes(self._episode, learned, train, heldout, self.config)
-            history = result.history
-            self.fit_details.update(result.details())
-        with torch.no_grad():
-            self.write_features(train)
-        self.fit_details["mode"] = self.config.mode
-        self.fit_details["beta"] = round(self.beta, 4)
-        self.fit_details["stored_patterns"] = len(train)
-        return history
+    def report_details(self, train: Examples, result: TrainingResult | None) -> dict[str, Any]:
+        return {"mode": self.config.mode, "beta": round(self.beta, 4), "stored_patterns": len(train)}
 
     def write_features(self, examples: Examples) -> None:
         beta = self._beta()

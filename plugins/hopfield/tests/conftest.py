@@ -7,9 +7,15 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 
 from fir_memory import create
-from fir_memory.phobia import collect_with_heldout
+from fir_memory.testing import fixtures
+
+phobia = fixtures.phobia  # the standard phobia data, shared by every suite
+
+# The fits' matrices are small: on a shared CPU a second thread only waits for a core.
+torch.set_num_threads(1)
 
 REFERENCE = Path(__file__).parent / "data" / "hopfield_reference.npz"
 
@@ -20,12 +26,6 @@ def reference() -> tuple[list[dict], dict[str, np.ndarray]]:
     with np.load(REFERENCE, allow_pickle=False) as archive:
         arrays = {key: archive[key] for key in archive.files}
     return json.loads(str(arrays.pop("manifest"))), arrays
-
-
-@pytest.fixture(scope="session")
-def phobia():
-    """The library's standard pair: 64 shots per class to fit on, 256 per class of fresh rooms held out."""
-    return collect_with_heldout(64, seed=0)
 
 
 @pytest.fixture(scope="session")

@@ -29,7 +29,7 @@ def one_thread():
 def lava_fitted(one_thread):
     """A default (trained-mode) memory fitted on lava-only phobia data, seed 0."""
     memory = create("hopfield")
-    memory.fit(collect(64, hazards=("lava",), seed=0), seed=0)
+    memory.fit(collect(64, hazards=("lava",), seed=0), seed=0, holdout=0.2)
     return memory
 
 

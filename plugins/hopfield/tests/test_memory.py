@@ -1,4 +1,4 @@
-"""The hopfield backend: accuracy of both modes, balancing, determinism, checkpoints, config, registry."""
+"""The hopfield backend: the contract, accuracy of both modes, balancing, scoring, config, registry."""
 
 from __future__ import annotations
 
@@ -10,8 +10,25 @@ import torch
 
 import fir_memory
 from fir_memory import ConfigError, PhobiaDataset, create
-from fir_memory.errors import NotFittedError
+from fir_memory.testing import check_backend
 from fir_memory_hopfield import HopfieldConfig, HopfieldMemory, retrieve
+
+# -- the backend contract (shape, range, seeds, global RNG, checkpoints, bad input, accuracy) ---------
+
+
+@pytest.mark.parametrize(
+    "config",
+    [
+        {},
+        {"mode": "static", "focus_sigma": 1.0},
+        {"projection": "separate", "update_steps": 1, "episodes": 20},
+        {"encoder": "vector", "episodes": 30, "projection_dim": 4},
+    ],
+    ids=["trained", "static-focus", "separate-update", "vector"],
+)
+def test_the_backend_keeps_the_contract(config):
+    check_backend("hopfield", **config)
+
 
 # -- the acceptance figures ---------------------------------------------------------------
 
@@ -90,9 +107,8 @@ def test_balanced_fear_compares_the_mean_kernel_mass_of_each_class():
     labels = np.array([0] * 6 + [1] * 2)
     data = PhobiaDataset(obs, labels)
     queries = torch.randn(4, 5, generator=generator)
-    memory = create("hopfield", encoder="vector", mode="static", beta=2.0)
-    memory.encoder.standardize = False  # the vectors as they are, as in the hand computation
-    memory.fit(data, seed=0, heldout=data)
+    memory = create("hopfield", encoder="vector", mode="static", beta=2.0, standardize=False)
+    memory.fit(data, seed=0, heldout=data)  # the vectors as they are, as in the hand computation
     unit = torch.nn.functional.normalize
     kernel = torch.exp(2.0 * unit(queries, dim=1) @ unit(torch.from_numpy(obs), dim=1).T).double()
     mass_avoid, mass_other = kernel[:, 6:].mean(dim=1), kernel[:, :6].mean(dim=1)
@@ -100,8 +116,7 @@ def test_balanced_fear_compares_the_mean_kernel_mass_of_each_class():
     np.testing.assert_allclose(memory.fear(queries.numpy()), expected, rtol=0, atol=1e-5)
     # Writing the avoid patterns three times over leaves the balanced fear as it was.
     tripled = PhobiaDataset(np.concatenate([obs, obs[6:], obs[6:]]), np.concatenate([labels, [1] * 4]))
-    again = create("hopfield", encoder="vector", mode="static", beta=2.0)
-    again.encoder.standardize = False
+    again = create("hopfield", encoder="vector", mode="static", beta=2.0, standardize=False)
     again.fit(tripled, seed=0, heldout=data)
     np.testing.assert_allclose(again.fear(queries.numpy()), expected, rtol=0, atol=1e-5)
 
@@ -148,17 +163,6 @@ def test_score_is_the_retrieval_of_the_stored_patterns(phobia, trained, config):
     np.testing.assert_allclose(memory.fear(heldout.obs[:40]), retrieved[:, 1].numpy(), rtol=0, atol=1e-5)
 
 
-def test_a_batch_scores_like_its_observations_one_by_one(trained, phobia):
-    memory, _ = trained
-    obs = phobia[1].obs[:8]
-    batch = memory.fear(obs)
-    assert batch.shape == (8,) and batch.dtype == np.float32
-    assert ((batch >= 0) & (batch <= 1)).all()
-    single = np.array([memory.fear(one) for one in obs])
-    np.testing.assert_allclose(batch, single, rtol=0, atol=1e-6)
-    assert isinstance(memory.fear(obs[0]), float)
-
-
 def test_stored_keys_are_precomputed_and_scaled_by_beta(trained):
     memory, _ = trained
     assert memory.keys_t.shape == (64, 128)
@@ -174,69 +178,14 @@ def test_a_zero_query_gives_a_finite_fear():
     assert memory.fear(np.zeros(4, dtype=np.float32)) == pytest.approx(0.5)
 
 
-def test_scoring_before_fit_is_refused():
-    with pytest.raises(NotFittedError):
-        create("hopfield").fear(np.zeros((7, 7, 3), dtype=np.uint8))
-
-
-# -- determinism and checkpoints ------------------------------------------------------------
-
-
-def test_same_seed_same_fear_other_seed_other_memory(phobia):
-    train, heldout = phobia
-    fear = {}
-    for name, seed in (("first", 0), ("again", 0), ("other", 1)):
-        memory = create("hopfield", episodes=40)
-        memory.fit(train, seed=seed, heldout=heldout)
-        fear[name] = memory.fear(heldout.obs)
-    np.testing.assert_array_equal(fear["again"], fear["first"])
-    assert np.abs(fear["other"] - fear["first"]).max() > 1e-3
-
-
-def test_fit_leaves_the_global_rng_alone(phobia):
-    train, heldout = phobia
-    memory = create("hopfield", episodes=5)  # construction initialises the projection
-    torch.manual_seed(123)
-    expected = torch.rand(3)
-    torch.manual_seed(123)
-    memory.fit(train, seed=0, heldout=heldout)
-    torch.testing.assert_close(torch.rand(3), expected)
-
-
-@pytest.mark.parametrize(
-    "config",
-    [
-        {},
-        {"mode": "static", "focus_sigma": 1.0},
-        {"projection": "separate", "update_steps": 1, "episodes": 20},
-    ],
-    ids=["trained", "static-focus", "separate-update"],
-)
-def test_saved_and_loaded_memory_gives_identical_fear(tmp_path, phobia, trained, config):
-    heldout = phobia[1]
-    memory = fitted(config, phobia, trained)
-    path = tmp_path / "hopfield.safetensors"
-    memory.save(path)
-    loaded = fir_memory.load(path)
-    assert isinstance(loaded, HopfieldMemory)
-    assert loaded.config == memory.config
-    assert loaded.keys_t.shape == memory.keys_t.shape
-    assert loaded.beta == memory.beta
-    np.testing.assert_array_equal(loaded.fear(heldout.obs), memory.fear(heldout.obs))
-
-
-def test_vector_encoder_memory_round_trips(tmp_path):
+def test_vector_encoder_memory_learns_blobs():
     generator = np.random.default_rng(0)
     obs = np.concatenate([generator.normal(1.0, 1.0, (20, 6)), generator.normal(-1.0, 1.0, (20, 6))])
     data = PhobiaDataset(obs.astype(np.float32), np.array([1] * 20 + [0] * 20))
     memory = create("hopfield", encoder="vector", episodes=30, projection_dim=4)
-    report = memory.fit(data, seed=0)
-    assert report.heldout_accuracy >= 0.85
-    path = tmp_path / "vector.safetensors"
-    memory.save(path)
-    loaded = HopfieldMemory.load(path)
-    assert loaded.encoder.feature_dim == 6
-    np.testing.assert_array_equal(loaded.fear(obs.astype(np.float32)), memory.fear(obs.astype(np.float32)))
+    report = memory.fit(data, seed=0, holdout=0.2)
+    assert report.heldout_size == 8 and report.heldout_accuracy >= 0.85
+    assert memory.encoder.feature_dim == 6 and memory.keys_t.shape == (4, 32)
 
 
 # -- config ---------------------------------------------------------------------------------

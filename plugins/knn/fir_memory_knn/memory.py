@@ -48,10 +48,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from fir_memory import FearMemory, MemoryConfig
-from fir_memory.config import require
-from fir_memory.growable import append_rows
-from fir_memory.memory import Examples
+from fir_memory.backend import Examples, FearMemory, MemoryConfig, append_rows, require
 from fir_memory_knn.search import BinaryIndex, DenseIndex, unpack_bits
 
 SMALL = 8192

@@ -24,7 +24,7 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
-from fir_memory.growable import append_rows
+from fir_memory.backend import append_rows
 
 CHUNK = 4096
 """Stored rows per block of the search."""

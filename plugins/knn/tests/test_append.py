@@ -5,14 +5,9 @@ import pytest
 import torch
 
 import fir_memory
-from fir_memory.phobia import PhobiaDataset, collect, collect_with_heldout
+from fir_memory.phobia import PhobiaDataset, collect
 from fir_memory_knn import KNNMemory
 from fir_memory_knn.memory import SMALL
-
-
-@pytest.fixture(scope="module")
-def phobia_pair():
-    return collect_with_heldout(64, seed=0)
 
 
 @pytest.fixture(scope="module")
@@ -36,8 +31,8 @@ def in_pieces(memory: KNNMemory, data: PhobiaDataset, sizes=(1, 5, 2, 17)) -> No
     [{}, {"focus_sigma": 1.0}, {"metric": "cosine"}, {"kernel": "uniform", "k": 9}, {"channels": "all"}],
     ids=["bit-packed", "float32", "cosine", "uniform", "all-channels"],
 )
-def test_appending_in_pieces_equals_writing_at_once(phobia_pair, config):
-    data, heldout = phobia_pair
+def test_appending_in_pieces_equals_writing_at_once(phobia, config):
+    data, heldout = phobia
     whole = fir_memory.create("knn", **config)
     whole.write(data)
     pieces = fir_memory.create("knn", **config)
@@ -51,8 +46,8 @@ def test_appending_in_pieces_equals_writing_at_once(phobia_pair, config):
         assert torch.equal(got[0], expected[0]) and torch.equal(got[1], expected[1])
 
 
-def test_an_append_extends_the_cached_index_instead_of_rebuilding_it(phobia_pair):
-    data, heldout = phobia_pair
+def test_an_append_extends_the_cached_index_instead_of_rebuilding_it(phobia):
+    data, heldout = phobia
     memory = fir_memory.create("knn")
     memory.write(data)
     memory.fear(heldout.obs[:1])
@@ -68,8 +63,8 @@ def test_an_append_extends_the_cached_index_instead_of_rebuilding_it(phobia_pair
     assert memory.packed.data_ptr() == pointer and memory._index[0] != stamp
 
 
-def test_an_index_not_cached_is_rebuilt_for_the_grown_rows(phobia_pair):
-    data, heldout = phobia_pair
+def test_an_index_not_cached_is_rebuilt_for_the_grown_rows(phobia):
+    data, heldout = phobia
     memory = fir_memory.create("knn", focus_sigma=1.0)
     memory.write(data)
     memory._index = None
@@ -102,7 +97,7 @@ def test_growing_past_the_float_copy_drops_it_and_stays_exact():
 def test_ball_examples_appended_to_a_lava_memory_raise_its_accuracy_on_ball_views(ball_rooms):
     ball, ball_heldout = ball_rooms
     memory = fir_memory.create("knn")
-    memory.fit(collect(64, hazards=("lava",), seed=0), seed=0)
+    memory.fit(collect(64, hazards=("lava",), seed=0), seed=0, holdout=0.2)
     before = memory.accuracy(ball_heldout)
     memory.append(ball.obs, ball.labels)
     after = memory.accuracy(ball_heldout)
@@ -110,8 +105,8 @@ def test_ball_examples_appended_to_a_lava_memory_raise_its_accuracy_on_ball_view
 
 
 @pytest.mark.parametrize("focus", [None, 1.0], ids=["one-hot", "focus"])
-def test_a_cleared_memory_learns_from_appends_alone(phobia_pair, focus):
-    data, heldout = phobia_pair
+def test_a_cleared_memory_learns_from_appends_alone(phobia, focus):
+    data, heldout = phobia
     memory = fir_memory.create("knn", focus_sigma=focus)
     memory.fit(data, heldout=heldout)
     memory.clear()
@@ -122,8 +117,8 @@ def test_a_cleared_memory_learns_from_appends_alone(phobia_pair, focus):
     assert accuracy >= (0.65 if focus is None else 0.95), accuracy  # measured: 0.71 and 1.0
 
 
-def test_a_checkpoint_after_appends_reloads_and_appends_on(tmp_path, phobia_pair):
-    data, heldout = phobia_pair
+def test_a_checkpoint_after_appends_reloads_and_appends_on(tmp_path, phobia):
+    data, heldout = phobia
     memory = fir_memory.create("knn", metric="cosine")
     memory.fit(data, heldout=heldout)
     in_pieces(memory, heldout.subset(np.arange(30)))

@@ -1,4 +1,4 @@
-"""The kNN fear memory: exactness of the vote, accuracy on phobia data, checkpoints."""
+"""The kNN fear memory: the contract, exactness of the vote, accuracy on phobia data."""
 
 import numpy as np
 import pytest
@@ -6,19 +6,29 @@ import torch
 
 import fir_memory
 from fir_memory import ConfigError, PhobiaDataset
-from fir_memory.phobia import collect_with_heldout, labelled
-from fir_memory_knn import KNNMemory
+from fir_memory.phobia import labelled
+from fir_memory.testing import check_backend
 
 
-@pytest.fixture(scope="module")
-def phobia_pair():
-    return collect_with_heldout(64, seed=0)
+@pytest.mark.parametrize(
+    "config",
+    [
+        {},
+        {"focus_sigma": 1.0},
+        {"k": 7, "kernel": "gaussian", "bandwidth": 3.0},
+        {"metric": "cosine", "channels": "all"},
+        {"encoder": "vector"},
+        {"encoder": "vector", "standardize": False, "kernel": "uniform"},
+    ],
+    ids=["bit-packed", "focus", "gaussian", "cosine-all-channels", "vector", "vector-raw"],
+)
+def test_the_backend_keeps_the_contract(config):
+    check_backend("knn", **config)
 
 
 def vector_memory(keys, labels, **config):
     """A kNN memory of vectors taken as they are (no standardisation, hence no feature weights)."""
-    memory = fir_memory.create("knn", encoder="vector", **config)
-    memory.encoder.standardize = False
+    memory = fir_memory.create("knn", encoder="vector", standardize=False, **config)
     data = PhobiaDataset(np.asarray(keys, dtype=np.float32), np.asarray(labels))
     memory.fit(data, heldout=data)
     return memory
@@ -57,17 +67,8 @@ def test_k_larger_than_the_memory_uses_every_example():
     assert memory.fear(np.array([0.2])) == pytest.approx(0.5)
 
 
-def test_a_batch_is_scored_like_its_rows(phobia_pair):
-    data, heldout = phobia_pair
-    memory = fir_memory.create("knn")
-    memory.fit(data, heldout=heldout)
-    batch = memory.fear(heldout.obs[:32])
-    rows = np.array([memory.fear(obs) for obs in heldout.obs[:32]])
-    np.testing.assert_allclose(batch, rows, rtol=1e-6)
-
-
-def test_one_hot_views_are_stored_bit_packed_and_searched_exactly(phobia_pair):
-    data, heldout = phobia_pair
+def test_one_hot_views_are_stored_bit_packed_and_searched_exactly(phobia):
+    data, heldout = phobia
     packed, dense = fir_memory.create("knn", k=7), fir_memory.create("knn", k=7, channels="all")
     packed.fit(data, heldout=heldout)
     assert packed.binary and packed.packed.shape == (len(packed.values), 68) and len(packed.keys) == 0
@@ -81,34 +82,23 @@ def test_one_hot_views_are_stored_bit_packed_and_searched_exactly(phobia_pair):
     assert fir_memory.create("knn", metric="cosine").binary is False
 
 
-def test_focus_lifts_heldout_accuracy_to_at_least_095(phobia_pair):
-    data, heldout = phobia_pair
+def test_focus_lifts_heldout_accuracy_to_at_least_095(phobia):
+    data, heldout = phobia
     report = fir_memory.create("knn", focus_sigma=1.0).fit(data, seed=0, heldout=heldout)
     assert report.heldout_accuracy >= 0.95
 
 
-def test_without_focus_the_view_layout_dominates_but_it_beats_chance(phobia_pair):
-    data, heldout = phobia_pair
+def test_without_focus_the_view_layout_dominates_but_it_beats_chance(phobia):
+    data, heldout = phobia
     report = fir_memory.create("knn").fit(data, seed=0, heldout=heldout)
     assert 0.6 <= report.heldout_accuracy < 0.9
 
 
-def test_focus_transfers_to_the_other_environments(phobia_pair):
+def test_focus_transfers_to_the_other_environments(phobia):
     memory = fir_memory.create("knn", focus_sigma=1.0)
-    memory.fit(phobia_pair[0], heldout=phobia_pair[1])
+    memory.fit(phobia[0], heldout=phobia[1])
     for env_id in ("MiniGrid-LavaGapS7-v0", "MiniGrid-Dynamic-Obstacles-6x6-v0"):
         assert memory.balanced_accuracy(labelled(env_id, 200, seed=1)) >= 0.95
-
-
-def test_stored_examples_survive_a_checkpoint(tmp_path, phobia_pair):
-    data, heldout = phobia_pair
-    memory = fir_memory.create("knn", k=7, kernel="gaussian", bandwidth=3.0)
-    memory.fit(data, heldout=heldout)
-    memory.save(tmp_path / "knn.safetensors")
-    loaded = fir_memory.load(tmp_path / "knn.safetensors")
-    assert isinstance(loaded, KNNMemory) and loaded.config.k == 7
-    assert torch.equal(loaded.keys, memory.keys)
-    assert np.array_equal(loaded.fear(heldout.obs), memory.fear(heldout.obs))
 
 
 @pytest.mark.parametrize(
@@ -162,8 +152,8 @@ def test_binary_index_refuses_what_it_cannot_hold_exactly():
         BinaryIndex.from_features(torch.ones(1, 300))
 
 
-def test_kneighbors_reports_exact_matches_first(phobia_pair):
-    data, _ = phobia_pair
+def test_kneighbors_reports_exact_matches_first(phobia):
+    data, _ = phobia
     memory = fir_memory.create("knn")
     memory.fit(data, heldout=data)
     distance, index = memory.kneighbors(data.obs[:4], k=3)
@@ -172,8 +162,8 @@ def test_kneighbors_reports_exact_matches_first(phobia_pair):
     assert (memory.values[index[:, 0]].numpy() == data.labels[:4]).all()
 
 
-def test_write_replaces_the_stored_examples(phobia_pair):
-    data, heldout = phobia_pair
+def test_write_replaces_the_stored_examples(phobia):
+    data, heldout = phobia
     memory = fir_memory.create("knn", focus_sigma=1.0)
     memory.fit(data.subset(np.arange(10)), heldout=heldout)
     small = memory.accuracy(heldout)

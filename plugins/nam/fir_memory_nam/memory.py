@@ -65,11 +65,17 @@ from typing import Any, ClassVar, Literal
 import torch
 from torch import Tensor, nn
 
-from fir_memory import FearMemory
-from fir_memory.config import TRAINING_LIMITS, require
-from fir_memory.memory import Examples
-from fir_memory.phobia import AVOID, OTHER
-from fir_memory.training import EpisodicConfig, train_episodes
+from fir_memory.backend import (
+    AVOID,
+    OTHER,
+    TRAINING_LIMITS,
+    EpisodicConfig,
+    EpisodicMemory,
+    Examples,
+    TrainingResult,
+    require,
+    train_episodes,
+)
 from fir_memory_nam import primitives
 
 CLASSES = 2
@@ -176,7 +182,7 @@ def class_fear(readout: Tensor, mass: Tensor, scale: Tensor | float, balance: bo
     return torch.softmax(scale * readout, dim=-1)[..., AVOID]
 
 
-class NAMMemory(FearMemory[NAMConfig]):
+class NAMMemory(EpisodicMemory[NAMConfig]):
     """Neural attention memory: learned keys, one-hot label values, class-balanced read-out."""
 
     config_class = NAMConfig
@@ -192,7 +198,7 @@ class NAMMemory(FearMemory[NAMConfig]):
         self.log_scale = nn.Parameter(torch.tensor(math.log(config.scale)), requires_grad=config.learn_scale)
         self.register_buffer("memory", torch.zeros(CLASSES, config.key_dim))
         self.register_buffer("class_mass", torch.zeros(CLASSES))
-        # The read folded into the key projection (see _fold_readout): [W^T | W^T d] and [b | b . d].
+        # The read folded into the key projection (see prepare_readout): [W^T | W^T d] and [b | b . d].
         self.register_buffer("readout_weight", torch.zeros(width or feature_dim, config.key_dim + 1))
         self.register_buffer("readout_bias", torch.zeros(config.key_dim + 1))
         self._writes: int | None = None  # stored_count's cache; None: count from class_mass
@@ -251,9 +257,9 @@ class NAMMemory(FearMemory[NAMConfig]):
 
     # -- the backend ------------------------------------------------------------
 
-    def fit_features(self, train: Examples, heldout: Examples) -> list[dict[str, float]]:
+    def after_training(self, train: Examples, validation: Examples) -> dict[str, Any]:
+        """Calibrate the read-out scale alone, the keys frozen (``calibration_episodes``)."""
         config = self.config
-        result = train_episodes(self.episode, self.parameters(), train, heldout, config)
         calibrated = 0
         if config.learn_scale and config.calibration_episodes > 0:
             calibration = dataclasses.replace(
@@ -269,32 +275,30 @@ class NAMMemory(FearMemory[NAMConfig]):
             for parameter in frozen:
                 parameter.requires_grad_(False)
             try:
-                run = train_episodes(self.episode, [self.log_scale], train, heldout, calibration)
+                run = train_episodes(self.episode, [self.log_scale], train, validation, calibration)
             finally:
                 for parameter in frozen:
                     parameter.requires_grad_(True)
             calibrated = run.episodes_run
-        with torch.no_grad():
-            self.write_features(train)
-        mass = self.class_mass
+        return {"calibration_episodes_run": calibrated}
+
+    def report_details(self, train: Examples, result: TrainingResult | None) -> dict[str, Any]:
+        mass, probability = self.class_mass, self.config.write_probability
         counts = torch.bincount(train.labels, minlength=CLASSES)
-        self.fit_details = {
-            **result.details(),
-            "calibration_episodes_run": calibrated,
+        return {
             "scale": round(float(self.log_scale.detach().exp()), 4),
             "examples_avoid": int(counts[AVOID]),
             "examples_other": int(counts[OTHER]),
-            "writes_avoid": round(float(mass[AVOID]) / config.write_probability),
-            "writes_other": round(float(mass[OTHER]) / config.write_probability),
+            "writes_avoid": round(float(mass[AVOID]) / probability),
+            "writes_other": round(float(mass[OTHER]) / probability),
         }
-        return result.history
 
     def write_features(self, examples: Examples) -> None:
         memory, mass = self.memorise(self.keys(examples.features), examples.labels)
         self.memory.copy_(memory)
         self.class_mass.copy_(mass)
         self._writes = None
-        self._fold_readout()
+        self.prepare_readout()
 
     def append_features(self, examples: Examples) -> None:
         config = self.config
@@ -305,7 +309,7 @@ class NAMMemory(FearMemory[NAMConfig]):
         self.memory.copy_(memory)
         self.class_mass.add_(values.sum(dim=0) * config.write_probability)
         self._writes = None
-        self._fold_readout()
+        self.prepare_readout()
 
     def stored_count(self) -> int:
         # The writes held, from the class mass (each write adds p_w), cached: this runs on
@@ -319,7 +323,7 @@ class NAMMemory(FearMemory[NAMConfig]):
         super()._load_from_state_dict(*args, **kwargs)
 
     @torch.no_grad()
-    def _fold_readout(self) -> None:
+    def prepare_readout(self) -> None:
         """Precompute score's one matrix product from ``M``, the class mass and the key projection.
 
         With ``h = W x + b`` and ``d = scale * (w_avoid M[avoid] - w_other M[other])``, ``w``

@@ -1,22 +1,19 @@
-"""Shared fixtures: the standard Empty-room phobia data and one default fit of it."""
+"""Shared fixtures: the standard Empty-room phobia data (shared by every suite) and one default fit of it."""
 
 from __future__ import annotations
 
 import pytest
 import torch
 
-from fir_memory.phobia import PhobiaDataset, collect_with_heldout
+from fir_memory.phobia import PhobiaDataset
+from fir_memory.testing import fixtures
 from fir_memory_nam import NAMMemory
+
+phobia = fixtures.phobia  # 64 shots per class to fit on and 256 per class of fresh rooms, seed 0
 
 # The fits' matrices are small (128 x 539 x 64): on a shared CPU a second thread only
 # waits for a core, and a default fit takes several times longer.
 torch.set_num_threads(1)
-
-
-@pytest.fixture(scope="session")
-def phobia() -> tuple[PhobiaDataset, PhobiaDataset]:
-    """64 shots per class to fit on and a held-out set of fresh rooms (256 per class), seed 0."""
-    return collect_with_heldout(64, seed=0)
 
 
 @pytest.fixture(scope="session")

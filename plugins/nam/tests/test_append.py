@@ -24,7 +24,7 @@ IN_ORDER = {"balance": "off", "write_order": "given"}
 def lava_fitted() -> NAMMemory:
     """The default NAM config fitted on lava-only phobia data, seed 0."""
     memory = NAMMemory()
-    memory.fit(collect(64, hazards=("lava",), seed=0), seed=0)
+    memory.fit(collect(64, hazards=("lava",), seed=0), seed=0, holdout=0.2)
     return memory
 
 

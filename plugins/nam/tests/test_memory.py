@@ -55,31 +55,6 @@ def test_the_erasing_memory_returns_the_label_written_last(
     assert float((readout[:-10] - expected[:-10]).abs().max()) > 1e-2
 
 
-def test_a_batch_gives_the_fear_of_each_observation_alone(
-    fitted: NAMMemory, phobia: tuple[PhobiaDataset, PhobiaDataset]
-) -> None:
-    _, heldout = phobia
-    batch = fitted.fear(heldout.obs[:8])
-    singles = np.array([fitted.fear(obs) for obs in heldout.obs[:8]], dtype=np.float32)
-    assert batch.shape == (8,)
-    np.testing.assert_allclose(batch, singles, atol=1e-6)
-
-
-def test_same_seed_same_fear_and_another_seed_another_fear(
-    fitted: NAMMemory, phobia: tuple[PhobiaDataset, PhobiaDataset]
-) -> None:
-    train, heldout = phobia
-    config = NAMConfig(episodes=60, calibration_episodes=20)
-    first, second, other = NAMMemory(config), NAMMemory(config), NAMMemory(config)
-    first.fit(train, seed=5, heldout=heldout)
-    torch.manual_seed(123)  # the global RNG state must not matter
-    second.fit(train, seed=5, heldout=heldout)
-    other.fit(train, seed=6, heldout=heldout)
-    assert np.array_equal(first.fear_of(heldout.obs), second.fear_of(heldout.obs))
-    assert torch.equal(first.memory, second.memory)
-    assert not np.allclose(first.fear_of(heldout.obs), other.fear_of(heldout.obs))
-
-
 def test_class_fear_weights_the_read_out_by_the_class_mass() -> None:
     readout = torch.tensor([[10.0, 1.0], [2.0, 1.0]])  # (other, avoid)
     mass = torch.tensor([100.0, 5.0])
@@ -193,8 +168,8 @@ def test_vector_observations_work_too() -> None:
     obs = centre[labels] + torch.randn(80, 10, generator=generator)
     data = PhobiaDataset(obs.numpy(), labels.numpy())
     memory = fir_memory.create("nam", encoder="vector", episodes=50, key_dim=8)
-    report = memory.fit(data, seed=0)
-    assert report.heldout_accuracy >= 0.9
+    report = memory.fit(data, seed=0, holdout=0.2)
+    assert report.heldout_size == 16 and report.heldout_accuracy >= 0.9
     assert memory.fear(obs[0].numpy()) == pytest.approx(float(memory.fear(obs[:1].numpy())[0]))
 
 

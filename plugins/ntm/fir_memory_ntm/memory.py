@@ -39,16 +39,20 @@ memory (least-used slots, O(S)) and a fresh read-out of the S slots.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import ClassVar, Literal, NamedTuple
+from typing import Any, ClassVar, Literal, NamedTuple
 
 import torch
 from torch import Tensor, nn
 
-from fir_memory import FearMemory
-from fir_memory.config import TRAINING_LIMITS, require
-from fir_memory.growable import append_rows
-from fir_memory.memory import Examples
-from fir_memory.training import EpisodicConfig, train_episodes
+from fir_memory.backend import (
+    TRAINING_LIMITS,
+    EpisodicConfig,
+    EpisodicMemory,
+    Examples,
+    TrainingResult,
+    append_rows,
+    require,
+)
 from fir_memory_ntm import addressing
 
 
@@ -122,7 +126,7 @@ class MemoryState(NamedTuple):
     """(S,) bool: slots that hold an example."""
 
 
-class NTMMemory(FearMemory[NTMConfig]):
+class NTMMemory(EpisodicMemory[NTMConfig]):
     """A memory-augmented network: a learned controller writes and reads a slot memory."""
 
     config_class = NTMConfig
@@ -250,17 +254,12 @@ class NTMMemory(FearMemory[NTMConfig]):
 
     # -- the FearMemory interface ---------------------------------------------------
 
-    def fit_features(self, train: Examples, heldout: Examples) -> list[dict[str, float]]:
-        result = train_episodes(self.episode, self.parameters(), train, heldout, self.config)
-        with torch.no_grad():
-            self.write_features(train)
-        self.fit_details = {
-            **result.details(),
-            "reached_accuracy": result.heldout_accuracy,
+    def report_details(self, train: Examples, result: TrainingResult | None) -> dict[str, Any]:
+        return {
+            "reached_accuracy": None if result is None else result.heldout_accuracy,
             "slots": int(self.memory.shape[0]),
             "slots_written": int(self.written.sum()),
         }
-        return result.history
 
     def write_features(self, examples: Examples) -> None:
         state = self.write_slots(self.empty_state(len(examples)), examples.features, examples.labels)

@@ -1,17 +1,17 @@
-"""Shared fixtures: the standard phobia data and one memory fitted on it with the default config."""
+"""Shared fixtures: the standard phobia data (shared by every suite) and one default fit of it."""
 
 from __future__ import annotations
 
 import pytest
+import torch
 
 import fir_memory
-from fir_memory.phobia import PhobiaDataset, collect_with_heldout
+from fir_memory.testing import fixtures
 
+phobia = fixtures.phobia  # Empty-room phobia data, 64 shots per class, 256 per class held out (seed 0)
 
-@pytest.fixture(scope="session")
-def phobia() -> tuple[PhobiaDataset, PhobiaDataset]:
-    """Empty-room phobia data, 64 shots per class, and its held-out set of fresh rooms (seed 0)."""
-    return collect_with_heldout(64, seed=0)
+# The fits' matrices are small: on a shared CPU a second thread only waits for a core.
+torch.set_num_threads(1)
 
 
 @pytest.fixture(scope="session")

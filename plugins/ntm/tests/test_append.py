@@ -30,7 +30,7 @@ def one_thread():
 def lava_fitted(one_thread):
     """The default ntm config fitted on lava-only phobia data, seed 0."""
     memory = fir_memory.create("ntm")
-    memory.fit(collect(64, hazards=("lava",), seed=0), seed=0)
+    memory.fit(collect(64, hazards=("lava",), seed=0), seed=0, holdout=0.2)
     return memory
 
 

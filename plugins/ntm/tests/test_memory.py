@@ -1,4 +1,4 @@
-"""The ntm backend through the fir-memory interface: accuracy, the target, checkpoints, reading."""
+"""The ntm backend through the fir-memory interface: the contract, accuracy, the target, reading."""
 
 from __future__ import annotations
 
@@ -9,7 +9,17 @@ import torch
 import fir_memory
 from fir_memory import ConfigError
 from fir_memory.phobia import PhobiaDataset
+from fir_memory.testing import check_backend
 from fir_memory_ntm import MemoryState, NTMConfig, NTMMemory, addressing
+
+
+@pytest.mark.parametrize(
+    "config",
+    [{}, {"slots": 64, "episodes": 100}, {"encoder": "vector", "episodes": 40}],
+    ids=["default", "capped-slots", "vector"],
+)
+def test_the_backend_keeps_the_contract(config):
+    check_backend("ntm", **config)
 
 
 def test_entry_point_is_discovered():
@@ -67,30 +77,6 @@ def test_target_accuracy_stops_training_near_it(phobia):
     assert 0.75 <= report.heldout_accuracy <= 0.85
 
 
-def test_same_seed_same_fear_other_seed_other_fear(phobia):
-    train, heldout = phobia
-    fears = []
-    for seed in (3, 3, 4):
-        memory = fir_memory.create("ntm", episodes=20)
-        memory.fit(train, seed=seed, heldout=heldout)
-        fears.append(memory.fear(heldout.obs))
-    assert np.array_equal(fears[0], fears[1])
-    assert not np.allclose(fears[0], fears[2])
-
-
-def test_save_and_load_give_identical_fear(fitted, phobia, tmp_path):
-    memory, _ = fitted
-    _, heldout = phobia
-    path = tmp_path / "ntm.safetensors"
-    memory.save(path)
-    loaded = fir_memory.load(path)
-    assert isinstance(loaded, NTMMemory)
-    assert torch.equal(loaded.memory, memory.memory)
-    assert torch.equal(loaded.label_memory, memory.label_memory)
-    assert torch.equal(loaded.usage, memory.usage)
-    assert np.array_equal(loaded.fear(heldout.obs), memory.fear(heldout.obs))
-
-
 def test_memory_contents_are_in_the_saved_state(fitted):
     memory, _ = fitted
     state = memory.state_dict()
@@ -129,11 +115,7 @@ def test_fear_is_one_controller_pass_for_the_batch(fitted, phobia):
         batch = memory.fear(heldout.obs[:8])
     finally:
         handle.remove()
-    assert calls == [torch.Size([8, memory.config.hidden])]
-    singles = np.array([memory.fear(obs) for obs in heldout.obs[:8]])
-    np.testing.assert_allclose(batch, singles, atol=1e-6)
-    assert isinstance(memory.fear(heldout.obs[0]), float)
-    assert ((batch >= 0) & (batch <= 1)).all()
+    assert calls == [torch.Size([8, memory.config.hidden])] and batch.shape == (8,)
 
 
 def test_gated_fear_takes_its_side_from_the_label_memory(fitted, phobia):

@@ -1,0 +1,37 @@
+"""Checkpoints written before the backend kit still load, and give the fear they gave then."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import fir_memory
+
+DATA = Path(__file__).parent / "data" / "checkpoints-v2"
+EXPECTED = json.loads((DATA / "fear.json").read_text())["fear"]
+BACKENDS = {"knn": "knn", "knn-vector": "knn", "knn-vector-raw": "knn", "hopfield": "hopfield"}
+BACKENDS |= {"nam": "nam", "ntm": "ntm", "oracle": "oracle"}
+
+
+@pytest.fixture(scope="module")
+def probes() -> dict[str, np.ndarray]:
+    with np.load(DATA / "probes.npz") as archive:
+        return {key: archive[key] for key in archive.files}
+
+
+@pytest.mark.parametrize("name", sorted(EXPECTED))
+def test_an_old_checkpoint_loads_and_gives_the_same_fear(name, probes):
+    memory = fir_memory.load(DATA / f"{name}.safetensors")
+    assert memory.name == BACKENDS[name] and memory.fitted
+    obs = probes["vector" if "vector" in name else "minigrid"]
+    np.testing.assert_array_equal(memory.fear(obs), np.asarray(EXPECTED[name], dtype=np.float32))
+
+
+def test_an_old_raw_vector_checkpoint_says_so_in_its_config():
+    raw = fir_memory.load(DATA / "knn-vector-raw.safetensors")
+    assert raw.encoder.standardize is False and raw.config.standardize is False
+    standardised = fir_memory.load(DATA / "knn-vector.safetensors")
+    assert standardised.encoder.standardize is True and standardised.config.standardize is True
