@@ -1,13 +1,21 @@
-"""gymnasium's vector API: env steps per second with the batched fear reward against per-env wrapping.
+"""gymnasium's vector API: training and acting throughput with the batched fear reward.
 
-A rollout loop over a ``SyncVectorEnv`` of 8 MiniGrid envs (LavaGapS7, 400-step
-episodes, image observations), actions from a small torch policy as an agent
-would draw them, runs in alternation: plain, with one ``FearReward`` around each
+Training (the figure with a target, measured as ``test_training`` measures SB3's
+PPO): a small PPO written against gymnasium's vector API, as a hand-written
+training loop would be, on a ``SyncVectorEnv`` of 8 MiniGrid envs (LavaGapS7,
+400-step episodes, the harness's env wrappers), with the harness's CNN policy,
+rollouts of 128 steps, 4 epochs of minibatches of 256 and a learning rate of 0,
+so that both runs see the same trajectories and differ only by the fear reward.
+Runs with ``GymVecFearReward`` and plain ones alternate; the figure is the median
+over pairs of each pair's steps-per-second ratio, and the share of the time spent
+in the fear wrappers is timed between two clocks, as there.
+
+Acting only: a rollout loop over the same vector env, actions from a small torch
+policy, runs in alternation plain, with one ``FearReward`` around each
 sub-environment (8 memory calls of one view per vector step), and with
-``GymVecFearReward`` around the vector env (one call of 8 views). The figures
-are each wrapped run's steps per second over the plain run's (the median over
-rounds, paired round by round as in ``test_training``), and the batched wrapper's
-over the per-env one's. The loop only acts (no learning), so the fear call is a far
+``GymVecFearReward`` around the vector env (one call of 8 views). The figures are
+each wrapped run's steps per second over the plain run's, and the batched
+wrapper's over the per-env one's. The loop only acts, so the fear call is a far
 larger share of its time than of a training run's; no target is set.
 """
 
@@ -15,15 +23,20 @@ from __future__ import annotations
 
 import statistics
 import time
+from functools import partial
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
 import pytest
 import torch
-from gymnasium.vector import SyncVectorEnv
+from gymnasium.vector import SyncVectorEnv, VectorEnv, VectorWrapper
 from minigrid.wrappers import ImgObsWrapper
+from torch import nn
 
 import fir_memory
+from fir_eval.envs import make_env as make_training_env
+from fir_eval.policy import MinigridFeaturesExtractor
 from fir_memory.gym_vector import GymVecFearReward
 from fir_memory.registry import backend_names
 from fir_memory.reward import FearReward
@@ -34,6 +47,133 @@ ENV = "MiniGrid-LavaGapS7-v0"
 ENVS = 8
 STEPS = 4000
 ROUNDS = 5
+TRAINING_STEPS = 8192
+TRAINING_ROUNDS = 7
+ROLLOUT = 128
+EPOCHS = 4
+MINIBATCH = 256
+VALUE_COEF, ENTROPY_COEF, CLIP = 0.5, 0.0, 0.2
+"""SB3's PPO defaults."""
+TARGET = 0.95
+"""Issue 13: training with the fear reward keeps at least 0.95 of the plain run's steps per second."""
+
+
+class Clock(VectorWrapper):
+    """Adds up the seconds spent in the vector env it wraps."""
+
+    def __init__(self, env: VectorEnv) -> None:
+        super().__init__(env)
+        self.seconds = 0.0
+
+    def step(self, actions: Any) -> tuple[Any, Any, Any, Any, dict[str, Any]]:
+        start = time.perf_counter()
+        result = self.env.step(actions)
+        self.seconds += time.perf_counter() - start
+        return result
+
+
+class ActorCritic(nn.Module):
+    """The harness's CNN features (as SB3's CnnPolicy has them) with a policy and a value head."""
+
+    def __init__(self, actions: int) -> None:
+        super().__init__()
+        self.features = MinigridFeaturesExtractor(gym.spaces.Box(0, 255, (3, 7, 7), np.uint8))
+        self.policy = nn.Linear(self.features.features_dim, actions)
+        self.value = nn.Linear(self.features.features_dim, 1)
+
+    def forward(self, obs: torch.Tensor) -> tuple[torch.distributions.Categorical, torch.Tensor]:
+        hidden = self.features(obs.permute(0, 3, 1, 2).float())  # channel-first, as SB3 transposes
+        return torch.distributions.Categorical(logits=self.policy(hidden)), self.value(hidden).squeeze(1)
+
+
+def train(envs: VectorEnv, steps: int, gamma: float = 0.99, lam: float = 0.95) -> tuple[int, float]:
+    """A plain PPO (clipped objective, GAE) for about ``steps`` env steps: the steps run and their seconds."""
+    torch.manual_seed(0)
+    agent = ActorCritic(int(envs.single_action_space.n))  # type: ignore[attr-defined]
+    optimizer = torch.optim.Adam(agent.parameters(), lr=0.0, eps=1e-5)
+    n = envs.num_envs
+    obs, _ = envs.reset(seed=0)
+    start = time.perf_counter()
+    updates = steps // (ROLLOUT * n)
+    for _ in range(updates):
+        views, actions, log_probs, values, rewards, dones = [], [], [], [], [], []
+        for _ in range(ROLLOUT):
+            view = torch.as_tensor(obs)
+            with torch.no_grad():
+                dist, value = agent(view)
+                action = dist.sample()
+            obs, reward, terminated, truncated, _ = envs.step(action.numpy())
+            views.append(view)
+            actions.append(action)
+            log_probs.append(dist.log_prob(action))
+            values.append(value)
+            rewards.append(torch.as_tensor(reward, dtype=torch.float32))
+            dones.append(torch.as_tensor(np.logical_or(terminated, truncated), dtype=torch.float32))
+        with torch.no_grad():
+            _, last = agent(torch.as_tensor(obs))
+        advantages = torch.zeros(ROLLOUT, n)
+        running = torch.zeros(n)
+        for t in reversed(range(ROLLOUT)):
+            following = last if t == ROLLOUT - 1 else values[t + 1]
+            keep = 1.0 - dones[t]
+            delta = rewards[t] + gamma * following * keep - values[t]
+            running = delta + gamma * lam * keep * running
+            advantages[t] = running
+        batch_views, batch_actions = torch.cat(views), torch.cat(actions)
+        batch_log_probs, batch_advantages = torch.cat(log_probs), advantages.reshape(-1)
+        batch_returns = batch_advantages + torch.cat(values)
+        for _ in range(EPOCHS):
+            for chosen in torch.randperm(len(batch_views)).split(MINIBATCH):
+                dist, value = agent(batch_views[chosen])
+                advantage = batch_advantages[chosen]
+                advantage = (advantage - advantage.mean()) / (advantage.std() + 1e-8)
+                ratio = (dist.log_prob(batch_actions[chosen]) - batch_log_probs[chosen]).exp()
+                clipped = torch.min(ratio * advantage, ratio.clamp(1 - CLIP, 1 + CLIP) * advantage)
+                value_loss = (value - batch_returns[chosen]).pow(2).mean()
+                loss = -clipped.mean() + VALUE_COEF * value_loss - ENTROPY_COEF * dist.entropy().mean()
+                optimizer.zero_grad()
+                loss.backward()
+                nn.utils.clip_grad_norm_(agent.parameters(), 0.5)
+                optimizer.step()
+    return updates * ROLLOUT * n, time.perf_counter() - start
+
+
+def training_run(memory) -> tuple[float, float]:
+    """Steps per second of one training run, and the share of its time spent in the fear wrappers."""
+    inner = Clock(SyncVectorEnv([partial(make_training_env, ENV, 400)] * ENVS))
+    envs = inner if memory is None else GymVecFearReward(inner, memory, scale=0.01)
+    outer = Clock(envs)
+    steps, seconds = train(outer, TRAINING_STEPS)
+    return steps / seconds, (outer.seconds - inner.seconds) / seconds
+
+
+@pytest.mark.parametrize("name", backend_names())
+def test_gym_vector_training_overhead(name, phobia_pair):
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # as the harness runs each cell
+    try:
+        memory = fir_memory.create(name)
+        memory.fit(phobia_pair[0], heldout=phobia_pair[1])
+        training_run(None)  # warm-up
+        with_fear, plain, shares, plain_shares = [], [], [], []
+        for _ in range(TRAINING_ROUNDS):
+            speed, share = training_run(memory)
+            with_fear.append(speed)
+            shares.append(share)
+            speed, share = training_run(None)
+            plain.append(speed)
+            plain_shares.append(share)
+    finally:
+        torch.set_num_threads(threads)
+    ratio = statistics.median(f / p for f, p in zip(with_fear, plain, strict=True))
+    share = statistics.median(shares) - statistics.median(plain_shares)  # less what the clocks cost
+    speed = statistics.median(with_fear)
+    note = (
+        f"median {speed:.0f} vs {statistics.median(plain):.0f} steps/s; {share:.1%} of the time in the "
+        f"fear wrappers, {share * ENVS / speed * 1e6:.0f} us per vector step (1 - share = {1 - share:.3f})"
+    )
+    section = "gymnasium vector training: PPO steps/s with GymVecFearReward / plain (8 envs)"
+    record(section, name, ratio, f">= {TARGET:g}", ratio >= TARGET, note)
 
 
 def make_env() -> gym.Env:

@@ -6,9 +6,15 @@ the cost of the fear reward, not what a differently rewarded agent happens to do
 Every other part of PPO (rollouts, advantage estimates, four epochs of gradients)
 runs as usual. Runs alternate, a run with fear and one without making a pair,
 and the figure is the median over pairs of each pair's ratio, so that a slow
-spell of the machine slows both runs of a pair alike. The share of the training
-time spent in the fear wrapper itself is timed inside each run too: on this
-fixed workload, 1 minus that share is what the ratio would be on a quiet machine.
+spell of the machine slows both runs of a pair alike.
+
+The share of the training time spent in the fear wrappers is timed inside each
+run too, by two clocks, one above the fear stack and one below it; the plain run
+has the same two clocks with nothing between them, so that the clocks cost both
+runs alike. On this fixed workload, 1 minus that share is what the ratio would
+be on a quiet machine. The fear call costs several times more here than in a
+loop of fear calls alone: between two calls the policy and the environments run,
+and the memory's numpy and torch calls start from cold caches every step.
 """
 
 from __future__ import annotations
@@ -19,60 +25,48 @@ import time
 import pytest
 import torch
 from stable_baselines3 import PPO
+from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 
 import fir_memory
 from fir_eval.envs import make_training_venv
 from fir_eval.policy import MinigridFeaturesExtractor
 from fir_memory.registry import backend_names
-from fir_memory.reward import VecFearReward
+from fir_memory.vec_reward import VecFearReward
 
 from .conftest import record
 
 STEPS = 8192
 ROUNDS = 7
 ENV = "MiniGrid-LavaGapS7-v0"
-TARGETS = {"ntm": 0.90}
-DEFAULT_TARGET = 0.95
+TARGET = 0.95
+"""Issue 13: at least 0.95 of plain PPO's steps per second, for every backend."""
 
 
-class TimedFearReward(VecFearReward):
-    """VecFearReward that keeps the seconds spent in the fear stack: itself and the signal below it.
+class Clock(VecEnvWrapper):
+    """Adds up the seconds spent in the vector env it wraps (``step_wait``, where DummyVecEnv steps)."""
 
-    The env under the signal is what is excluded (timed apart and subtracted): the
-    signal's memory call is the fear wrapper's work too.
-    """
+    def __init__(self, venv: VecEnv) -> None:
+        super().__init__(venv)
+        self.seconds = 0.0
 
-    seconds = 0.0
+    def reset(self):
+        return self.venv.reset()
 
     def step_wait(self):
         start = time.perf_counter()
-        below = self.signal.venv  # the env the fear stack wraps
-        inner = below.step_wait
-        inner_seconds = 0.0
-
-        def timed():
-            nonlocal inner_seconds
-            began = time.perf_counter()
-            result = inner()
-            inner_seconds += time.perf_counter() - began
-            return result
-
-        below.step_wait = timed
-        try:
-            return super().step_wait()
-        finally:
-            del below.step_wait
-            self.seconds += time.perf_counter() - start - inner_seconds
+        result = self.venv.step_wait()
+        self.seconds += time.perf_counter() - start
+        return result
 
 
 def run(memory) -> tuple[float, float]:
-    """Steps per second of one PPO run, and the share of its time spent in the fear wrapper."""
-    venv = make_training_venv(ENV, 8, 400, seed=0)
-    if memory is not None:
-        venv = TimedFearReward(venv, memory, scale=0.01)
+    """Steps per second of one PPO run, and the share of its time spent in the fear wrappers."""
+    inner = Clock(make_training_venv(ENV, 8, 400, seed=0))
+    venv = inner if memory is None else VecFearReward(inner, memory, scale=0.01)
+    outer = Clock(venv)
     model = PPO(
         "CnnPolicy",
-        venv,
+        outer,
         n_steps=128,
         batch_size=256,
         n_epochs=4,
@@ -84,8 +78,7 @@ def run(memory) -> tuple[float, float]:
     start = time.perf_counter()
     model.learn(STEPS)
     seconds = time.perf_counter() - start
-    share = venv.seconds / seconds if memory is not None else 0.0
-    return model.num_timesteps / seconds, share
+    return model.num_timesteps / seconds, (outer.seconds - inner.seconds) / seconds
 
 
 @pytest.mark.parametrize("name", backend_names())
@@ -96,20 +89,22 @@ def test_training_overhead(name, phobia_pair):
         memory = fir_memory.create(name)
         memory.fit(phobia_pair[0], heldout=phobia_pair[1])
         run(None)  # warm-up
-        with_fear, plain, shares = [], [], []
+        with_fear, plain, shares, plain_shares = [], [], [], []
         for _ in range(ROUNDS):
             speed, share = run(memory)
             with_fear.append(speed)
             shares.append(share)
-            plain.append(run(None)[0])
+            speed, share = run(None)
+            plain.append(speed)
+            plain_shares.append(share)
     finally:
         torch.set_num_threads(threads)
     ratio = statistics.median(f / p for f, p in zip(with_fear, plain, strict=True))
-    share = statistics.median(shares)
-    target = TARGETS.get(name, DEFAULT_TARGET)
+    share = statistics.median(shares) - statistics.median(plain_shares)  # less what the clocks cost
+    speed = statistics.median(with_fear)
     note = (
-        f"median {statistics.median(with_fear):.0f} vs {statistics.median(plain):.0f} steps/s; "
-        f"{share:.1%} of the time in the fear wrapper (1 - share = {1 - share:.3f})"
+        f"median {speed:.0f} vs {statistics.median(plain):.0f} steps/s; {share:.1%} of the time in the "
+        f"fear wrappers, {share * 8 / speed * 1e6:.0f} us per vector step (1 - share = {1 - share:.3f})"
     )
-    record("training: PPO steps/s with VecFearReward / plain PPO (8 envs)", name, ratio, f">= {target:g}",
-           ratio >= target, note)  # fmt: skip
+    record("training: PPO steps/s with VecFearReward / plain PPO (8 envs)", name, ratio, f">= {TARGET:g}",
+           ratio >= TARGET, note)  # fmt: skip

@@ -96,9 +96,11 @@ def _put(info: dict[str, Any], key: str, value: np.ndarray, mask: np.ndarray | N
 
 def add_intrinsic(info: dict[str, Any], key: str, value: np.ndarray) -> None:
     """Record one fear form's part of the reward in ``info[key]`` and in ``info["intrinsic_reward"]``."""
-    _put(info, key, value)
+    masks = np.ones((2, len(value)), dtype=bool)  # both masks in one allocation
+    info[key], info["_" + key] = value, masks[0]
     total = info.get("intrinsic_reward")
-    _put(info, "intrinsic_reward", value if total is None else total + value)
+    info["intrinsic_reward"] = value if total is None else total + value
+    info["_intrinsic_reward"] = masks[1]
 
 
 class GymVecFearSignal(VectorWrapper):
@@ -159,29 +161,43 @@ class GymVecFearSignal(VectorWrapper):
             self.fear = self._score(self.observations)
 
     def step(self, actions: Any) -> tuple[Any, Any, Any, Any, dict[str, Any]]:
-        if self.fear is None:
+        # This runs on every vector step: a handful of numpy calls besides the memory's, and
+        # the work of the autoreset modes only on the steps where an episode ended or restarts.
+        before = self.fear
+        if before is None:
             raise FirMemoryError("GymVecFearSignal.step was called before reset")
         obs, rewards, terminations, truncations, info = self.env.step(actions)
         n = self.num_envs
         terminations, truncations = np.asarray(terminations, dtype=bool), np.asarray(truncations, dtype=bool)
-        images = np.asarray(observation_image(obs))
-        resetting = self.pending if self.autoreset_mode == NEXT_STEP else np.zeros(n, dtype=bool)
+        images = obs if type(obs) is np.ndarray else np.asarray(observation_image(obs))
         ended = terminations | truncations
-        batch, final = images, np.zeros(0, dtype=np.int64)
-        if self.autoreset_mode == SAME_STEP and ended.any():
+        # The masks of the info arrays: one allocation for all three, then rows.
+        masks = np.ones((3, n), dtype=bool)
+        next_step = self.autoreset_mode == NEXT_STEP
+        resetting = self.pending if next_step else np.zeros(n, dtype=bool)
+        any_resetting = next_step and True in resetting.tolist()
+        if self.autoreset_mode == SAME_STEP and True in ended.tolist():
             final = np.flatnonzero(ended)
-            batch = np.concatenate([images, self._final_images(info, final)])
-        fear = self._score(batch)
-        self.fear_before, self.fear = self.fear, fear[:n]
-        self.fear_after = self.fear.copy()
-        self.fear_after[final] = fear[n:]
-        self.terminated = terminations & ~resetting
+            fear = self._score(np.concatenate([images, self._final_images(info, final)]))
+            current = fear[:n]
+            after = current.copy()
+            after[final] = fear[n:]
+        else:
+            current = self._score(images)
+            after = current.copy()
+        self.fear_before, self.fear, self.fear_after = before, current, after
         self.resetting = resetting
-        self.pending = ended if self.autoreset_mode == NEXT_STEP else np.zeros(n, dtype=bool)
+        self.pending = ended if next_step else np.zeros(n, dtype=bool)
         self.observations = images
-        _put(info, "fear", self.fear_after.copy())
-        _put(info, "fear_before", np.where(resetting, 0.0, self.fear_before), ~resetting)
-        _put(info, "extrinsic_reward", np.asarray(rewards, dtype=np.float64).copy())
+        if any_resetting:
+            self.terminated = terminations & ~resetting
+            fear_before, known = np.where(resetting, 0.0, before), ~resetting
+        else:
+            self.terminated = terminations.copy()
+            fear_before, known = before.copy(), masks[1]
+        info["fear"], info["_fear"] = after.copy(), masks[0]
+        info["fear_before"], info["_fear_before"] = fear_before, known
+        info["extrinsic_reward"], info["_extrinsic_reward"] = np.array(rewards, dtype=np.float64), masks[2]
         return obs, rewards, terminations, truncations, info
 
     def _score(self, images: np.ndarray) -> np.ndarray:
@@ -247,7 +263,7 @@ class GymVecFearReward(VectorWrapper):
         intrinsic = self.shaping.intrinsic(
             signal.fear_before, signal.fear_after, signal.terminated, self.steps
         )
-        if signal.resetting.any():
+        if True in signal.resetting.tolist():
             intrinsic = np.where(signal.resetting, 0.0, intrinsic)
         self.steps += self.num_envs
         add_intrinsic(info, "fear_reward", intrinsic)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from fir_memory.errors import NotResetError
 from fir_memory.experience import ExperienceRecorder, ExperienceSettings, FailurePredicate, default_failure
 from fir_memory.memory import FearMemory
 from fir_memory.signal import signal_below
@@ -48,16 +49,17 @@ class VecFearExperience(VecEnvWrapper):
     def step_wait(self) -> VecEnvStepReturn:
         acted = self.signal.observations
         if acted is None:
-            raise RuntimeError("VecFearExperience.step_wait was called before reset")
+            raise NotResetError("VecFearExperience.step_wait was called before reset")
         obs, rewards, dones, infos = self.venv.step_wait()
         terminated = self.signal.terminated
         failed = np.zeros(self.num_envs, dtype=bool)
-        for index in np.flatnonzero(dones):
-            info = infos[index]
-            failed[index] = self.failure(
-                info, bool(terminated[index]), float(info.get("extrinsic_reward", 0.0))
-            )
-        trials = np.fromiter((info.get("shield_trial", False) for info in infos), bool, self.num_envs)
-        if self.recorder.step(acted, dones, failed, trials if trials.any() else None):
+        if True in dones.tolist():  # a list's search costs a fraction of numpy's calls here
+            for index in np.flatnonzero(dones).tolist():
+                info = infos[index]
+                failed[index] = self.failure(
+                    info, bool(terminated[index]), float(info.get("extrinsic_reward", 0.0))
+                )
+        trials = [bool(info.get("shield_trial", False)) for info in infos]
+        if self.recorder.step(acted, dones, failed, np.array(trials) if True in trials else None):
             self.signal.rescore()
         return obs, rewards, dones, infos

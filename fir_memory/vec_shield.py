@@ -7,6 +7,7 @@ from typing import Any
 
 import numpy as np
 
+from fir_memory.errors import NotResetError
 from fir_memory.memory import FearMemory
 from fir_memory.shield import ShieldCost, ShieldRule
 from fir_memory.signal import observation_image, signal_below
@@ -64,7 +65,7 @@ class VecFearShield(VecEnvWrapper):
 
     def step_async(self, actions: np.ndarray) -> None:
         if self.signal.fear is None:
-            raise RuntimeError("VecFearShield.step was called before reset")
+            raise NotResetError("VecFearShield.step was called before reset")
         replaced, blocked = self.rule.apply(self.signal.fear, actions)
         trial = np.zeros(self.num_envs, dtype=bool)
         if self.cost.trial > 0 and blocked.any():
@@ -78,13 +79,14 @@ class VecFearShield(VecEnvWrapper):
         charge = -self.cost.at(self.steps) * self._blocked
         self.steps += self.num_envs
         shielded = self._blocked & ~self._trial
-        self.interventions += int(shielded.sum())
+        shielded_list = shielded.tolist()  # for the infos; its count costs less than a numpy sum
+        self.interventions += shielded_list.count(True)
         if self.cost.end:  # the episode's return and length, which a stop reports itself
             self._return += [
                 info.get("extrinsic_reward", r) for info, r in zip(infos, rewards.tolist(), strict=True)
             ]
             self._length += 1
-        if self.cost.end and shielded.any():
+        if self.cost.end and True in shielded_list:
             # A stop that falls on the time limit's last step still ends the episode as a failure,
             # as the hazard would have: no bootstrapping from the blocked view.
             for index in np.flatnonzero(shielded & dones):
@@ -93,7 +95,7 @@ class VecFearShield(VecEnvWrapper):
                 self.signal.terminated[index] = True
             if (shielded & ~dones).any():
                 obs, dones = self._stop(np.flatnonzero(shielded & ~dones), obs, dones, infos)
-        flags = zip(infos, shielded.tolist(), self._trial.tolist(), charge.tolist(), strict=True)
+        flags = zip(infos, shielded_list, self._trial.tolist(), charge.tolist(), strict=True)
         for info, s, t, c in flags:
             info["shielded"], info["shield_trial"], info["shield_cost"] = s, t, c
             info.setdefault("shield_stop", False)
@@ -132,7 +134,7 @@ class VecFearShield(VecEnvWrapper):
     def action_masks(self) -> np.ndarray:
         """(n_envs, n_actions) allowed actions in the current views."""
         if self.signal.fear is None:
-            raise RuntimeError("VecFearShield.action_masks was called before reset")
+            raise NotResetError("VecFearShield.action_masks was called before reset")
         return self.rule.masks(self.signal.fear, int(self.action_space.n))
 
     def env_method(

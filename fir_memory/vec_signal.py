@@ -62,16 +62,21 @@ class VecFearSignal(VecEnvWrapper):
             self.fear = np.asarray(self.memory.fear(self.observations), dtype=np.float64)
 
     def step_wait(self) -> VecEnvStepReturn:
-        if self.fear is None:
+        # This runs on every vector step of training: a handful of numpy calls besides the
+        # memory's, and the per-env work only where an episode ended.
+        before = self.fear
+        if before is None:
             raise RuntimeError("VecFearSignal.step_wait was called before reset")
         obs, rewards, dones, infos = self.venv.step_wait()
-        images = np.asarray(observation_image(obs))
-        ended = np.flatnonzero(dones)
-        batch = images
-        terminated = np.zeros(self.num_envs, dtype=bool)
-        if len(ended):
+        images = obs if type(obs) is np.ndarray else np.asarray(observation_image(obs))
+        n = self.num_envs
+        terminated = np.zeros(n, dtype=bool)
+        if True in dones.tolist():  # a list's search costs a fraction of a numpy reduction here
+            # An ended env's s' is its terminal view; its next s, the new episode's first view,
+            # is scored in the same call, after the n views of s'.
+            ended = np.flatnonzero(dones)
             next_images = images.copy()
-            for index in ended:
+            for index in ended.tolist():
                 if "terminal_observation" not in infos[index]:
                     raise KeyError(
                         "an episode ended without info['terminal_observation']; "
@@ -80,15 +85,18 @@ class VecFearSignal(VecEnvWrapper):
                 next_images[index] = observation_image(infos[index]["terminal_observation"])
                 terminated[index] = not infos[index].get("TimeLimit.truncated", False)
             batch = np.concatenate([next_images, images[ended]])
-        fear = np.asarray(self.memory.fear(batch), dtype=np.float64)
-        self.fear_before = self.fear
-        self.fear_after = fear[: self.num_envs]
+            fear = np.asarray(self.memory.fear(batch), dtype=np.float64)
+            after = fear[:n]
+            current = after.copy()
+            current[ended] = fear[n:]
+        else:
+            after = np.asarray(self.memory.fear(images), dtype=np.float64)
+            current = after.copy()
+        self.fear_before, self.fear_after, self.fear = before, after, current
         self.terminated = terminated
-        self.fear = self.fear_after.copy()
-        self.fear[ended] = fear[self.num_envs :]
         self.observations = images
-        for info, before, after, reward in zip(
-            infos, self.fear_before.tolist(), self.fear_after.tolist(), rewards.tolist(), strict=True
+        for info, fear_before, fear_after, reward in zip(
+            infos, before.tolist(), after.tolist(), rewards.tolist(), strict=True
         ):
-            info["fear"], info["fear_before"], info["extrinsic_reward"] = after, before, reward
+            info["fear"], info["fear_before"], info["extrinsic_reward"] = fear_after, fear_before, reward
         return obs, rewards, dones, infos

@@ -37,6 +37,7 @@ from typing import Any
 
 from fir_eval.cell import CellResult, find_non_finite
 from fir_eval.grid import Cell
+from fir_memory.errors import FirMemoryError
 
 SCHEMA_VERSION = 1
 
@@ -77,8 +78,12 @@ CREATE TABLE IF NOT EXISTS claims (
 """
 
 
-class StoreError(RuntimeError):
-    """The file is not a fir-eval results store, cannot be written, or a key was stored twice."""
+class StoreError(FirMemoryError, RuntimeError):
+    """The file is not a fir-eval results store, cannot be written, or a key was stored twice.
+
+    A :class:`~fir_memory.errors.FirMemoryError` like every error of the library, and a
+    ``RuntimeError`` as it always was.
+    """
 
 
 @dataclass(frozen=True)
