@@ -73,6 +73,13 @@ class NotResetError(FirMemoryError, RuntimeError):
     """A wrapper was stepped (or asked for action masks) before its first ``reset``."""
 
 
+class MissingInfoError(FirMemoryError, KeyError):
+    """A vector env's step info lacks an entry the fear wrappers need (e.g. ``terminal_observation``)."""
+
+    def __str__(self) -> str:  # KeyError would quote the message
+        return str(self.args[0]) if self.args else ""
+
+
 class NotSupportedError(FirMemoryError, NotImplementedError):
     """The memory cannot do what was asked: append to one that stores nothing, write to a backend
     without ``write_features``, a hook its backend does not fill in."""

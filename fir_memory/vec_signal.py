@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from fir_memory.errors import MissingInfoError, NotResetError
 from fir_memory.memory import FearMemory
 from fir_memory.signal import check_fitted, observation_image
 
@@ -66,7 +67,7 @@ class VecFearSignal(VecEnvWrapper):
         # memory's, and the per-env work only where an episode ended.
         before = self.fear
         if before is None:
-            raise RuntimeError("VecFearSignal.step_wait was called before reset")
+            raise NotResetError("VecFearSignal.step_wait was called before reset")
         obs, rewards, dones, infos = self.venv.step_wait()
         images = obs if type(obs) is np.ndarray else np.asarray(observation_image(obs))
         n = self.num_envs
@@ -78,7 +79,7 @@ class VecFearSignal(VecEnvWrapper):
             next_images = images.copy()
             for index in ended.tolist():
                 if "terminal_observation" not in infos[index]:
-                    raise KeyError(
+                    raise MissingInfoError(
                         "an episode ended without info['terminal_observation']; "
                         "the vector fear wrappers need a stable-baselines3 VecEnv"
                     )

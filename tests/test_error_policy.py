@@ -30,8 +30,6 @@ ALLOWED_BUILTIN_RAISES = {
     ("checkpoint.py", "ValueError"),  # in the JSON parser's hook, caught and made a CheckpointError
     ("reward.py", "AttributeError"),  # the protocol of a module __getattr__
     ("vec_signal.py", "ImportError"),  # stable-baselines3 missing: the ordinary signal of a missing extra
-    ("vec_signal.py", "RuntimeError"),  # step before reset (the module has another owner; left as it was)
-    ("vec_signal.py", "KeyError"),  # no terminal_observation (likewise)
 }
 
 
@@ -99,6 +97,36 @@ def test_stepping_before_reset_is_a_not_reset_error(constant_memory):
     with pytest.raises(errors.NotResetError) as caught:
         env.step(0)
     assert isinstance(caught.value, RuntimeError)
+
+
+def test_the_vector_signal_refuses_a_step_before_reset_and_an_env_without_terminal_views(constant_memory):
+    from minigrid.wrappers import ImgObsWrapper
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecEnvWrapper
+
+    from fir_memory.vec_signal import VecFearSignal
+
+    venv = DummyVecEnv([lambda: ImgObsWrapper(gym.make("MiniGrid-Empty-5x5-v0", max_steps=2))])
+    signal = VecFearSignal(venv, constant_memory(0.5))
+    with pytest.raises(errors.NotResetError) as caught:
+        signal.step(np.zeros(1, dtype=np.int64))
+    assert isinstance(caught.value, RuntimeError)
+
+    class DropTerminal(VecEnvWrapper):
+        def reset(self):
+            return self.venv.reset()
+
+        def step_wait(self):
+            obs, rewards, dones, infos = self.venv.step_wait()
+            for info in infos:
+                info.pop("terminal_observation", None)
+            return obs, rewards, dones, infos
+
+    signal = VecFearSignal(DropTerminal(venv), constant_memory(0.5))
+    signal.reset()
+    with pytest.raises(errors.MissingInfoError, match="terminal_observation") as caught:
+        for _ in range(3):  # the 2-step limit ends the episode
+            signal.step(np.zeros(1, dtype=np.int64))
+    assert isinstance(caught.value, KeyError)
 
 
 def test_a_backend_that_scores_the_wrong_shape_raises_a_backend_error(constant_memory):
