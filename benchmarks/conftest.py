@@ -60,6 +60,45 @@ def paired_seconds(
     return statistics.median(times[0]), statistics.median(times[1])
 
 
+def training_overhead(
+    run: Callable[[object | None], tuple[float, float]], memory: object, rounds: int, envs: int
+) -> tuple[float, str]:
+    """Steps per second of ``run(memory)`` over ``run(None)``, alternated for ``rounds`` pairs.
+
+    Args:
+        run: one training run, with fear from ``memory`` or plain (None); returns its steps per second
+            and the share of its time spent between the fear wrappers' clocks.
+        memory: the fitted memory.
+        rounds: pairs of runs after one plain warm-up run.
+        envs: environments per vector step, to turn the share into microseconds per vector step.
+
+    Returns:
+        The median ratio and a note: speeds, the fear wrappers' share and time per vector step.
+    """
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # as the harness runs each cell
+    try:
+        run(None)  # warm-up
+        with_fear, plain, shares, plain_shares = [], [], [], []
+        for _ in range(rounds):
+            speed, share = run(memory)
+            with_fear.append(speed)
+            shares.append(share)
+            speed, share = run(None)
+            plain.append(speed)
+            plain_shares.append(share)
+    finally:
+        torch.set_num_threads(threads)
+    ratio = statistics.median(f / p for f, p in zip(with_fear, plain, strict=True))
+    share = statistics.median(shares) - statistics.median(plain_shares)  # less what the clocks cost
+    speed = statistics.median(with_fear)
+    note = (
+        f"median {speed:.0f} vs {statistics.median(plain):.0f} steps/s; {share:.1%} of the time in the "
+        f"fear wrappers, {share * envs / speed * 1e6:.0f} us per vector step (1 - share = {1 - share:.3f})"
+    )
+    return ratio, note
+
+
 def synthetic_views(n: int, seed: int = 0) -> PhobiaDataset:
     """``n`` MiniGrid-like views, fast: phobia views with a few cells redrawn, labelled by the oracle."""
     base, _ = collect_with_heldout(64, heldout_per_class=1, seed=seed)

@@ -41,7 +41,7 @@ from fir_memory.gym_vector import GymVecFearReward
 from fir_memory.registry import backend_names
 from fir_memory.reward import FearReward
 
-from .conftest import record
+from .conftest import record, training_overhead
 
 ENV = "MiniGrid-LavaGapS7-v0"
 ENVS = 8
@@ -149,29 +149,9 @@ def training_run(memory) -> tuple[float, float]:
 
 @pytest.mark.parametrize("name", backend_names())
 def test_gym_vector_training_overhead(name, phobia_pair):
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)  # as the harness runs each cell
-    try:
-        memory = fir_memory.create(name)
-        memory.fit(phobia_pair[0], heldout=phobia_pair[1])
-        training_run(None)  # warm-up
-        with_fear, plain, shares, plain_shares = [], [], [], []
-        for _ in range(TRAINING_ROUNDS):
-            speed, share = training_run(memory)
-            with_fear.append(speed)
-            shares.append(share)
-            speed, share = training_run(None)
-            plain.append(speed)
-            plain_shares.append(share)
-    finally:
-        torch.set_num_threads(threads)
-    ratio = statistics.median(f / p for f, p in zip(with_fear, plain, strict=True))
-    share = statistics.median(shares) - statistics.median(plain_shares)  # less what the clocks cost
-    speed = statistics.median(with_fear)
-    note = (
-        f"median {speed:.0f} vs {statistics.median(plain):.0f} steps/s; {share:.1%} of the time in the "
-        f"fear wrappers, {share * ENVS / speed * 1e6:.0f} us per vector step (1 - share = {1 - share:.3f})"
-    )
+    memory = fir_memory.create(name)
+    memory.fit(phobia_pair[0], heldout=phobia_pair[1])
+    ratio, note = training_overhead(training_run, memory, TRAINING_ROUNDS, ENVS)
     section = "gymnasium vector training: PPO steps/s with GymVecFearReward / plain (8 envs)"
     record(section, name, ratio, f">= {TARGET:g}", ratio >= TARGET, note)
 

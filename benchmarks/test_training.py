@@ -19,11 +19,9 @@ and the memory's numpy and torch calls start from cold caches every step.
 
 from __future__ import annotations
 
-import statistics
 import time
 
 import pytest
-import torch
 from stable_baselines3 import PPO
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 
@@ -33,7 +31,7 @@ from fir_eval.policy import MinigridFeaturesExtractor
 from fir_memory.registry import backend_names
 from fir_memory.vec_reward import VecFearReward
 
-from .conftest import record
+from .conftest import record, training_overhead
 
 STEPS = 8192
 ROUNDS = 7
@@ -83,28 +81,8 @@ def run(memory) -> tuple[float, float]:
 
 @pytest.mark.parametrize("name", backend_names())
 def test_training_overhead(name, phobia_pair):
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)  # as the harness runs each cell
-    try:
-        memory = fir_memory.create(name)
-        memory.fit(phobia_pair[0], heldout=phobia_pair[1])
-        run(None)  # warm-up
-        with_fear, plain, shares, plain_shares = [], [], [], []
-        for _ in range(ROUNDS):
-            speed, share = run(memory)
-            with_fear.append(speed)
-            shares.append(share)
-            speed, share = run(None)
-            plain.append(speed)
-            plain_shares.append(share)
-    finally:
-        torch.set_num_threads(threads)
-    ratio = statistics.median(f / p for f, p in zip(with_fear, plain, strict=True))
-    share = statistics.median(shares) - statistics.median(plain_shares)  # less what the clocks cost
-    speed = statistics.median(with_fear)
-    note = (
-        f"median {speed:.0f} vs {statistics.median(plain):.0f} steps/s; {share:.1%} of the time in the "
-        f"fear wrappers, {share * 8 / speed * 1e6:.0f} us per vector step (1 - share = {1 - share:.3f})"
-    )
+    memory = fir_memory.create(name)
+    memory.fit(phobia_pair[0], heldout=phobia_pair[1])
+    ratio, note = training_overhead(run, memory, ROUNDS, 8)
     record("training: PPO steps/s with VecFearReward / plain PPO (8 envs)", name, ratio, f">= {TARGET:g}",
            ratio >= TARGET, note)  # fmt: skip
