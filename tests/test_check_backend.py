@@ -51,6 +51,32 @@ class Centroid(FearMemory[CentroidConfig]):
         return self.logits(features).softmax(dim=1)[:, 1]
 
 
+class AppendingCentroid(Centroid):
+    """The centroid memory that also appends: it keeps each class's sum and count (keeps the contract)."""
+
+    def build(self, feature_dim: int) -> None:
+        super().build(feature_dim)
+        self.register_buffer("sums", torch.zeros(2, feature_dim))
+        self.register_buffer("counts", torch.zeros(2))
+
+    def write_features(self, examples: Examples) -> None:
+        self.sums = torch.zeros_like(self.sums)
+        self.counts = torch.zeros_like(self.counts)
+        self.add(examples)
+
+    def append_features(self, examples: Examples) -> None:
+        self.add(examples)
+
+    def add(self, examples: Examples) -> None:
+        x, y = examples.features, examples.labels
+        self.sums = self.sums + torch.stack([x[y == c].sum(0) for c in (0, 1)])
+        self.counts = self.counts + torch.bincount(y, minlength=2).to(self.counts.dtype)
+        self.centroids = self.sums / self.counts.clamp(min=1)[:, None]
+
+    def stored_count(self) -> int:
+        return int(self.counts.sum())
+
+
 # -- one bug each -----------------------------------------------------------------------------
 
 
@@ -153,6 +179,42 @@ class SwapsTheClasses(Centroid):
         self.centroids = torch.stack([x[y == c].mean(0) for c in (1, 0)])
 
 
+class DropsTheLastRow(AppendingCentroid):
+    def append_features(self, examples: Examples) -> None:
+        super().append_features(Examples(examples.features[:-1], examples.labels[:-1]))  # off by one
+
+
+class CachesStaleCentroids(AppendingCentroid):
+    def write_features(self, examples: Examples) -> None:
+        super().write_features(examples)
+        self.cached = None
+
+    def _load_from_state_dict(self, *args: Any, **kwargs: Any) -> None:
+        self.cached = None
+        super()._load_from_state_dict(*args, **kwargs)
+
+    def logits(self, features: torch.Tensor) -> torch.Tensor:
+        if getattr(self, "cached", None) is None:
+            self.cached = self.centroids.clone()  # an append does not drop it
+        return -(torch.cdist(features, self.cached) ** 2) / self.config.temperature
+
+
+class ClearsNothing(AppendingCentroid):
+    def clear_features(self) -> None:
+        pass  # the contents stay
+
+
+class ClearSwapsTheClasses(AppendingCentroid):
+    def clear_features(self) -> None:
+        super().clear_features()
+        self.order = (1, 0)  # rebuilt wrongly: the classes swap places after a clear
+
+    def add(self, examples: Examples) -> None:
+        if getattr(self, "order", (0, 1)) == (1, 0):
+            examples = Examples(examples.features, 1 - examples.labels)
+        super().add(examples)
+
+
 BROKEN = [
     (InvalidDefault, "create", "raised ConfigError"),
     (DrawsAtCreation, "global RNG", "create changed the global RNG of torch"),
@@ -169,6 +231,10 @@ BROKEN = [
     (ForgetsItsTemperature, "checkpoint", "fear differs"),
     (ChecksWithValueError, "bad input", "wrong shape raised ValueError"),
     (SwapsTheClasses, "better than chance", "balanced accuracy"),
+    (DropsTheLastRow, "append", "appended in pieces took size from 128 to 140, not 144"),
+    (CachesStaleCentroids, "append", "changed no fear"),
+    (ClearsNothing, "clear", "size 128, not 0"),
+    (ClearSwapsTheClasses, "clear", "balanced accuracy"),
 ]
 
 
@@ -178,6 +244,16 @@ def test_a_backend_that_keeps_the_contract_passes():
 
 def test_the_built_in_oracle_passes_by_name():
     check_backend("oracle")
+
+
+def test_a_backend_that_appends_and_keeps_the_contract_passes():
+    check_backend(AppendingCentroid, **FOCUS)
+    check_backend(AppendingCentroid, encoder="vector")
+
+
+def test_append_and_clear_are_skipped_for_a_backend_that_does_not_append():
+    assert "append" in CONTRACT_POINTS and "clear" in CONTRACT_POINTS
+    check_backend(Centroid, **FOCUS)  # append raises NotSupportedError: the two points do not apply
 
 
 def test_every_point_is_broken_by_one_of_the_throwaway_backends():

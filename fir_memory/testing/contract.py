@@ -4,7 +4,11 @@ In the spirit of gymnasium's ``check_env`` and scikit-learn's ``check_estimator`
 a backend's own test suite calls ``check_backend("mine")`` (or passes the class),
 and a backend that breaks the contract gets a :class:`ContractError`, an
 ``AssertionError`` whose message and :attr:`~ContractError.point` name the point
-it broke. The points, in the order they are checked, are :data:`CONTRACT_POINTS`.
+it broke. The points, in the order they are checked, are :data:`CONTRACT_POINTS`;
+the last two ("append", "clear") are checked only for backends that append
+(:meth:`~fir_memory.FearMemory.append` does not raise
+:class:`~fir_memory.NotSupportedError`, as it does for the oracle and for a backend
+without ``append_features``).
 """
 
 from __future__ import annotations
@@ -21,7 +25,13 @@ import numpy as np
 import torch
 
 from fir_memory.checkpoint import load
-from fir_memory.errors import ArgumentTypeError, ConfigError, FirMemoryError, NotFittedError
+from fir_memory.errors import (
+    ArgumentTypeError,
+    ConfigError,
+    FirMemoryError,
+    NotFittedError,
+    NotSupportedError,
+)
 from fir_memory.memory import FearMemory, FitReport
 from fir_memory.phobia import PhobiaDataset
 from fir_memory.registry import backend_class, create, name_of, register_backend, unregister_backend
@@ -40,11 +50,13 @@ CONTRACT_POINTS = (
     "checkpoint",
     "bad input",
     "better than chance",
+    "append",
+    "clear",
 )
 """What :func:`check_backend` checks, by the name its errors give.
 
 - create: ``fir_memory.create(name, **config)`` builds an instance of the backend's class.
-- global RNG: creating, fitting, scoring and loading leave Python's ``random``,
+- global RNG: creating, fitting, scoring, loading, appending and clearing leave Python's ``random``,
   NumPy's global RNG and torch's RNG as they were (a memory draws from its own seeded RNG).
 - fit report: ``fit`` returns a :class:`~fir_memory.FitReport` of the backend, shots
   and held-out size as given.
@@ -60,10 +72,23 @@ CONTRACT_POINTS = (
   the wrong shape or values, fit on something that is not a dataset of both classes.
 - better than chance: held-out balanced accuracy on phobia data at least
   ``min_balanced_accuracy`` (chance is 0.5).
+- append (backends that append): a few held-out examples appended in pieces of uneven
+  sizes (1, 4, 9 and 2, scoring between pieces) to the fitted memory as loaded from its
+  checkpoint give the same fear, within :data:`ATOL`, as the same examples appended at
+  once in the same order; the appends change the fear of some held-out view (the
+  appended ones are among them: appends dropped or a cache left stale show); and
+  ``size`` grows by the number appended (by at most that many, never shrinking, for a
+  memory of bounded capacity: one that holds fewer examples than it was fitted on).
+- clear (backends that append): after ``clear()`` the memory has ``size`` 0 and fear
+  0.0 for every view, and the training examples appended to it alone (in pieces) give
+  held-out balanced accuracy at least ``min_balanced_accuracy``.
 """
 
 ATOL = 1e-5
 """Tolerance of comparisons of fear computed in different batches (float rounding)."""
+
+APPEND_PIECES = (1, 4, 9, 2)
+"""Sizes of the pieces the "append" and "clear" points append in (cycled), uneven on purpose."""
 
 
 class ContractError(AssertionError):
@@ -147,6 +172,7 @@ class _Check:
         self.name, self.cls, self.config, self.seed = name, cls, config, seed
         self.min_balanced_accuracy = min_balanced_accuracy
         self.data = data
+        self.bounded = False  # whether the fitted memory holds fewer examples than it was fitted on
 
     def fail(self, point: str, detail: str) -> ContractError:
         return ContractError(self.name, point, detail)
@@ -222,6 +248,11 @@ class _Check:
                     f"held-out balanced accuracy {balanced:.3f} is below {self.min_balanced_accuracy} "
                     "(chance is 0.5)",
                 )
+        with self.point("append"):
+            if not self.check_append(memory, train, heldout, fear):
+                return  # the backend does not append: "append" and "clear" do not apply
+        with self.point("clear"):
+            self.check_clear(memory, train, heldout)
 
     def check_report(self, report: Any, train: PhobiaDataset, heldout: PhobiaDataset) -> None:
         if not isinstance(report, FitReport):
@@ -258,6 +289,86 @@ class _Check:
                 if not np.array_equal(reloaded, fear):
                     worst = float(np.abs(reloaded - fear).max())
                     raise self.fail("checkpoint", f"after {how} fear differs by up to {worst:.3g}")
+
+    def check_append(
+        self, memory: FearMemory, train: PhobiaDataset, heldout: PhobiaDataset, fitted: np.ndarray
+    ) -> bool:
+        """The "append" point; False if the backend does not append (NotSupportedError)."""
+        if not memory.requires_fit:
+            return False
+        count = min(sum(APPEND_PIECES), len(heldout))
+        extra = heldout.subset(np.random.default_rng(self.seed).permutation(len(heldout))[:count])
+        obs = heldout.obs
+        with tempfile.TemporaryDirectory() as folder:
+            path = os.path.join(folder, "memory.safetensors")
+            memory.save(path)
+            pieces, once = load(path), load(path)
+        before = pieces.size
+        self.bounded = memory.size < len(train)
+        try:
+            self.untouched_rng("append", lambda: pieces.append(extra.obs[:1], extra.labels[:1]))
+        except NotSupportedError:
+            return False
+        pieces.fear(obs[:2])
+        start, turn = 1, 1
+        while start < count:
+            stop = start + APPEND_PIECES[turn % len(APPEND_PIECES)]
+            piece = extra.subset(np.arange(start, min(stop, count)))
+            self.untouched_rng("append", lambda piece=piece: pieces.append(piece.obs, piece.labels))
+            pieces.fear(obs[:2])  # scored between pieces: whatever the backend caches is built
+            start, turn = stop, turn + 1
+        once.append(extra.obs, extra.labels)
+        self.check_growth("append", "appended in pieces", before, pieces.size, count)
+        self.check_growth("append", "appended at once", before, once.size, count)
+        if pieces.size != once.size:
+            raise self.fail(
+                "append", f"appending in pieces gave size {pieces.size}, appending at once {once.size}"
+            )
+        in_pieces, at_once = pieces.fear(obs), once.fear(obs)
+        self.check_batch(in_pieces, len(obs))
+        if np.array_equal(in_pieces, fitted) or np.array_equal(at_once, fitted):
+            raise self.fail(
+                "append",
+                f"appending {count} examples (held-out views among them) changed no fear of a held-out "
+                "view: were they stored, or was a cache left stale?",
+            )
+        if not np.allclose(in_pieces, at_once, rtol=0, atol=ATOL):
+            worst = float(np.abs(in_pieces - at_once).max())
+            raise self.fail(
+                "append",
+                f"{count} examples appended in pieces of {APPEND_PIECES} give fear that differs by up to "
+                f"{worst:.3g} from the same examples appended at once",
+            )
+        return True
+
+    def check_clear(self, memory: FearMemory, train: PhobiaDataset, heldout: PhobiaDataset) -> None:
+        self.untouched_rng("clear", memory.clear)
+        if memory.size != 0:
+            raise self.fail("clear", f"after clear() the memory has size {memory.size}, not 0")
+        fear = memory.fear(heldout.obs)
+        if fear.any():
+            raise self.fail("clear", f"after clear() fear is up to {float(fear.max()):.3g}, not 0.0")
+        start, turn = 0, 0
+        while start < len(train):  # as experience arrives: a few examples at a time
+            stop = start + APPEND_PIECES[turn % len(APPEND_PIECES)]
+            memory.append(train.obs[start:stop], train.labels[start:stop])
+            start, turn = stop, turn + 1
+        self.check_growth("clear", "appended to a cleared memory", 0, memory.size, len(train))
+        balanced = memory.balanced_accuracy(heldout)
+        if not balanced >= self.min_balanced_accuracy:
+            raise self.fail(
+                "clear",
+                f"a cleared memory given the training examples by appends has held-out balanced accuracy "
+                f"{balanced:.3f}, below {self.min_balanced_accuracy} (chance is 0.5)",
+            )
+
+    def check_growth(self, point: str, what: str, before: int, after: int, count: int) -> None:
+        """``size`` grew by ``count`` (by at most that, never shrinking, for a memory of bounded capacity)."""
+        if after == before + count or (self.bounded and before <= after <= before + count):
+            return
+        raise self.fail(
+            point, f"{count} examples {what} took size from {before} to {after}, not {before + count}"
+        )
 
     def check_bad_input(self, memory: FearMemory, train: PhobiaDataset) -> None:
         try:

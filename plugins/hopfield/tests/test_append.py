@@ -1,4 +1,8 @@
-"""Appending to the Hopfield memory: equal to writing at once, the lazy class term, learning from appends."""
+"""Appending to the Hopfield memory: equal to writing at once, the lazy class term, learning from appends.
+
+check_backend (tests/test_memory.py) checks appends in pieces and a cleared memory for the
+configs it runs; here are the other configs and the Hopfield-specific mechanics.
+"""
 
 from __future__ import annotations
 
@@ -51,11 +55,13 @@ def append_in_pieces(memory, data: PhobiaDataset, sizes=(1, 4, 9, 2), score=None
 
 @pytest.mark.parametrize(
     "config",
-    [{}, {"update_steps": 2}, {"projection": "separate"}, {"balance": "none"}, {"mode": "static"},
+    [{"update_steps": 2}, {"balance": "none"}, {"mode": "static"},
      {"mode": "static", "focus_sigma": 1.0, "normalize": False}],
-    ids=["trained", "update-steps", "separate", "no-balance", "static", "static-unnormalised"],
+    ids=["update-steps", "no-balance", "static", "static-unnormalised"],
 )  # fmt: skip
 def test_appending_in_pieces_equals_writing_at_once(phobia, config):
+    # The default config, and a separate projection, are checked by check_backend
+    # (tests/test_memory.py): here the configs it does not run, against a write.
     train, heldout = phobia
     whole = create("hopfield", **FAST, **config)
     whole.fit(train, seed=0, heldout=heldout)

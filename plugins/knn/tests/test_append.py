@@ -1,4 +1,8 @@
-"""Appending to the kNN memory: equal to writing at once, the search index extended, learning from appends."""
+"""Appending to the kNN memory: the search index extended, learning a new hazard from appends.
+
+That appends in pieces equal one append, and that a cleared memory learns from appends
+alone, is checked by ``check_backend`` (tests/test_knn.py) for the configs it runs.
+"""
 
 import numpy as np
 import pytest
@@ -28,8 +32,8 @@ def in_pieces(memory: KNNMemory, data: PhobiaDataset, sizes=(1, 5, 2, 17)) -> No
 
 @pytest.mark.parametrize(
     "config",
-    [{}, {"focus_sigma": 1.0}, {"metric": "cosine"}, {"kernel": "uniform", "k": 9}, {"channels": "all"}],
-    ids=["bit-packed", "float32", "cosine", "uniform", "all-channels"],
+    [{}, {"focus_sigma": 1.0}, {"kernel": "uniform", "k": 9}],
+    ids=["bit-packed", "float32", "uniform"],
 )
 def test_appending_in_pieces_equals_writing_at_once(phobia, config):
     data, heldout = phobia
@@ -102,19 +106,6 @@ def test_ball_examples_appended_to_a_lava_memory_raise_its_accuracy_on_ball_view
     memory.append(ball.obs, ball.labels)
     after = memory.accuracy(ball_heldout)
     assert after >= before + 0.05, (before, after)  # measured: 0.53 -> 0.63
-
-
-@pytest.mark.parametrize("focus", [None, 1.0], ids=["one-hot", "focus"])
-def test_a_cleared_memory_learns_from_appends_alone(phobia, focus):
-    data, heldout = phobia
-    memory = fir_memory.create("knn", focus_sigma=focus)
-    memory.fit(data, heldout=heldout)
-    memory.clear()
-    assert memory.size == 0 and not memory.fear(heldout.obs).any()
-    for start in range(0, len(data), 8):  # as experience arrives: a few views at a time
-        memory.append(data.obs[start : start + 8], data.labels[start : start + 8])
-    accuracy = memory.accuracy(heldout)
-    assert accuracy >= (0.65 if focus is None else 0.95), accuracy  # measured: 0.71 and 1.0
 
 
 def test_a_checkpoint_after_appends_reloads_and_appends_on(tmp_path, phobia):

@@ -43,12 +43,14 @@ def append_in_pieces(memory, data: PhobiaDataset, sizes=(1, 7, 2, 13)) -> None:
 
 @pytest.mark.parametrize(
     "config",
-    [{"write_mode": "sequential"}, {}, {"erase_probability": 0.0},
+    [{"write_mode": "sequential"}, {"erase_probability": 0.0},
      {"balance": "weight", "write_probability": 0.5, "erase_probability": 0.7},
      {"write_mode": "sequential", "balance": "weight", "write_probability": 0.5}],
-    ids=["sequential", "parallel", "additive", "weighted-parallel", "weighted-sequential"],
+    ids=["sequential", "additive", "weighted-parallel", "weighted-sequential"],
 )  # fmt: skip
 def test_appending_in_pieces_equals_writing_in_that_order(phobia, config):
+    # The default write mode (parallel, p_w = p_e = 1) is checked by check_backend
+    # (tests/test_contract.py), in pieces against one append in the same order.
     train, heldout = phobia
     config = {**IN_ORDER, **config}
     whole = fir_memory.create("nam", **FAST, **config)

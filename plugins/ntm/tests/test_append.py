@@ -50,10 +50,12 @@ def append_in_pieces(memory, data: PhobiaDataset, sizes=(1, 6, 3, 11), score=Non
 
 
 @pytest.mark.parametrize(
-    "config", [{}, {"slots": 16}, {"slots": 300}, {"head": "free", "activation": "tanh"}],
-    ids=["one-slot-per-example", "16-slots", "300-slots", "free-tanh"],
+    "config", [{"slots": 300}, {"head": "free", "activation": "tanh"}],
+    ids=["300-slots", "free-tanh"],
 )  # fmt: skip
 def test_appending_in_pieces_equals_writing_at_once(phobia, config):
+    # One slot per example (the default) and a full capped memory (slots=64) are checked by
+    # check_backend (tests/test_memory.py): here a capped memory not yet full, and the free head.
     train, heldout = phobia
     whole = fir_memory.create("ntm", **FAST, **config)
     whole.fit(train, seed=0, heldout=heldout)
