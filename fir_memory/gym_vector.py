@@ -56,7 +56,7 @@ either autoreset mode; a per-env :class:`~fir_memory.reward.FearReward` under
 
 from __future__ import annotations
 
-from typing import Any, Literal
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -66,6 +66,7 @@ from fir_memory.errors import ConfigError, FirMemoryError
 from fir_memory.memory import FearMemory
 from fir_memory.reward import FearShaping
 from fir_memory.schedule import CONSTANT, FearSchedule
+from fir_memory.shaping import FearMode
 from fir_memory.shield import ShieldCost, ShieldRule
 from fir_memory.signal import check_fitted, observation_image, signal_below
 
@@ -244,7 +245,7 @@ class GymVecFearReward(VectorWrapper):
         memory: FearMemory | None = None,
         *,
         scale: float,
-        mode: Literal["barrier", "penalty"] = "barrier",
+        mode: FearMode = "barrier",
         tau: float = 0.0,
         gamma: float = 0.99,
         death_price: float | None = None,

@@ -2,13 +2,11 @@
 
 from __future__ import annotations
 
-from typing import Literal
-
 import numpy as np
 
 from fir_memory.memory import FearMemory
 from fir_memory.schedule import CONSTANT, FearSchedule
-from fir_memory.shaping import FearShaping
+from fir_memory.shaping import FearMode, FearShaping
 from fir_memory.signal import signal_below
 from fir_memory.vec_signal import VecEnv, VecEnvObs, VecEnvStepReturn, VecEnvWrapper, VecFearSignal
 
@@ -41,7 +39,7 @@ class VecFearReward(VecEnvWrapper):
         memory: FearMemory | None = None,
         *,
         scale: float,
-        mode: Literal["barrier", "penalty"] = "barrier",
+        mode: FearMode = "barrier",
         tau: float = 0.0,
         gamma: float = 0.99,
         death_price: float | None = None,

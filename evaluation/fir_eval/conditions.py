@@ -48,6 +48,7 @@ from fir_memory.errors import ConfigError
 from fir_memory.experience import ExperienceSettings
 from fir_memory.lagrangian import LagrangianSettings
 from fir_memory.schedule import CONSTANT, FearSchedule
+from fir_memory.shaping import FearMode
 from fir_memory.shield import ShieldCost, ShieldRule
 from fir_memory.specs import BackendSpec, parse_spec, split_outside_brackets
 
@@ -104,7 +105,7 @@ class RewardForm(_Form):
     """Cost of a step in a fully feared state; None: the run's fear_scale."""
     price: float | None = None
     """The price of death from a fully feared state; None: scale / (1 - gamma)."""
-    mode: Literal["barrier", "penalty"] | None = None
+    mode: FearMode | None = None
     """None: the run's fear_mode."""
     tau: float | None = None
     """None: the run's fear_tau."""
