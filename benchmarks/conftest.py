@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 import torch
 
+from fir_memory import FearMemory
 from fir_memory import minigrid_codes as codes
 from fir_memory.phobia import PhobiaDataset, collect_with_heldout
 
@@ -61,9 +62,17 @@ def paired_seconds(
 
 
 def training_overhead(
-    run: Callable[[object | None], tuple[float, float]], memory: object, rounds: int, envs: int
+    run: Callable[[object | None], tuple[float, float]],
+    memory: FearMemory,
+    rounds: int,
+    envs: int,
+    *,
+    cache: bool = True,
 ) -> tuple[float, str]:
     """Steps per second of ``run(memory)`` over ``run(None)``, alternated for ``rounds`` pairs.
+
+    Each run with fear starts from an empty fear cache, so that every run pays for the
+    views it has not seen yet, as a training run would.
 
     Args:
         run: one training run, with fear from ``memory`` or plain (None); returns its steps per second
@@ -71,24 +80,32 @@ def training_overhead(
         memory: the fitted memory.
         rounds: pairs of runs after one plain warm-up run.
         envs: environments per vector step, to turn the share into microseconds per vector step.
+        cache: whether the memory's fear cache is on (False: every view is scored).
 
     Returns:
-        The median ratio and a note: speeds, the fear wrappers' share and time per vector step.
+        The median ratio and a note: speeds, the fear wrappers' share and time per vector step, and
+        the cache's hit rate.
     """
     threads = torch.get_num_threads()
     torch.set_num_threads(1)  # as the harness runs each cell
+    capacity = memory.fear_cache.capacity
+    memory.fear_cache.capacity = capacity if cache else 0
     try:
         run(None)  # warm-up
-        with_fear, plain, shares, plain_shares = [], [], [], []
+        with_fear, plain, shares, plain_shares, hit_rates = [], [], [], [], []
         for _ in range(rounds):
+            memory.fear_cache.clear()
+            memory.fear_cache.reset_counts()
             speed, share = run(memory)
             with_fear.append(speed)
             shares.append(share)
+            hit_rates.append(memory.fear_cache.hit_rate)
             speed, share = run(None)
             plain.append(speed)
             plain_shares.append(share)
     finally:
         torch.set_num_threads(threads)
+        memory.fear_cache.capacity = capacity
     ratio = statistics.median(f / p for f, p in zip(with_fear, plain, strict=True))
     share = statistics.median(shares) - statistics.median(plain_shares)  # less what the clocks cost
     speed = statistics.median(with_fear)
@@ -96,6 +113,8 @@ def training_overhead(
         f"median {speed:.0f} vs {statistics.median(plain):.0f} steps/s; {share:.1%} of the time in the "
         f"fear wrappers, {share * envs / speed * 1e6:.0f} us per vector step (1 - share = {1 - share:.3f})"
     )
+    if cache:
+        note += f"; {statistics.median(hit_rates):.1%} of views from the fear cache"
     return ratio, note
 
 

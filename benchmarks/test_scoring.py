@@ -38,6 +38,7 @@ def queries():
 
 def memory_with(name: str, data, phobia_pair):
     memory = fir_memory.create(name, **FAST_FIT.get(name, {}))
+    memory.fear_cache.capacity = 0  # the same queries again and again: measure the scoring, not the cache
     memory.fit(phobia_pair[0], heldout=phobia_pair[1])
     memory.write(data)
     return memory

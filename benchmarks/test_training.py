@@ -79,10 +79,15 @@ def run(memory) -> tuple[float, float]:
     return model.num_timesteps / seconds, (outer.seconds - inner.seconds) / seconds
 
 
+@pytest.mark.parametrize("cache", ["cache", "no cache"])
 @pytest.mark.parametrize("name", backend_names())
-def test_training_overhead(name, phobia_pair):
+def test_training_overhead(name, cache, phobia_pair):
     memory = fir_memory.create(name)
     memory.fit(phobia_pair[0], heldout=phobia_pair[1])
-    ratio, note = training_overhead(run, memory, ROUNDS, 8)
-    record("training: PPO steps/s with VecFearReward / plain PPO (8 envs)", name, ratio, f">= {TARGET:g}",
-           ratio >= TARGET, note)  # fmt: skip
+    ratio, note = training_overhead(run, memory, ROUNDS, 8, cache=cache == "cache")
+    if cache == "cache":  # the library's default: the target
+        record("training: PPO steps/s with VecFearReward / plain PPO (8 envs)", name, ratio,
+               f">= {TARGET:g}", ratio >= TARGET, note)  # fmt: skip
+    else:
+        record("training, fear cache off: PPO steps/s with VecFearReward / plain PPO", name, ratio,
+               "", None, note)  # fmt: skip

@@ -52,6 +52,7 @@ def filled(name: str, size: int, views) -> fir_memory.FearMemory:
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(0)
         memory = fir_memory.create(name)
+    memory.fear_cache.capacity = 0  # repeated queries measure the scoring, not the cache
     memory.clear()
     for start in range(0, size, BLOCK):
         stop = min(start + BLOCK, size)

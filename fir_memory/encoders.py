@@ -66,6 +66,15 @@ class Encoder(ABC):
                 memory of unknown width), not statistics of the data.
         """
 
+    def cache_keys(self, batch: Tensor) -> list[bytes] | None:
+        """One key per observation of a validated batch, equal for observations it encodes alike.
+
+        Keys let a memory look up the fear of views it has seen before (see
+        :mod:`fir_memory.fear_cache`); None (the default) means observations of this
+        kind rarely repeat (continuous vectors) and are always scored.
+        """
+        return None
+
     def state(self) -> dict[str, Any]:
         """What a checkpoint must hold to rebuild this encoder (JSON-ready)."""
         return {"feature_dim": self.feature_dim}
@@ -200,6 +209,19 @@ class MiniGridEncoder(Encoder):
                 raise ObservationError(
                     f"{name} codes must lie in [0, {limits[channel] - 1}], found values in [{low}, {high}]"
                 )
+
+    def cache_keys(self, batch: Tensor) -> list[bytes]:
+        # The bytes of the channels the encoder reads: the object codes alone (one byte in
+        # three), or all three codes of every cell.
+        if batch.dtype != torch.uint8:
+            batch = batch.to(torch.uint8)  # validated codes are below 256: the cast is exact
+        data = batch.numpy().tobytes()
+        width = codes.VIEW_SIZE * codes.VIEW_SIZE
+        if self.channels == "object":
+            data = data[:: codes.CHANNELS]
+        else:
+            width *= codes.CHANNELS
+        return [data[start : start + width] for start in range(0, len(data), width)]
 
     def encode(self, batch: Tensor) -> Tensor:
         # A one scattered into zeros at index cell * block + code (+ the colour and state

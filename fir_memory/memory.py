@@ -49,6 +49,7 @@ from fir_memory.errors import (
     NotSupportedError,
     ObservationError,
 )
+from fir_memory.fear_cache import LARGEST_CACHED_BATCH, FearCache
 from fir_memory.phobia import AVOID, OTHER, PhobiaDataset
 
 _EVAL_CHUNK = 4096
@@ -149,6 +150,9 @@ class FearMemory(nn.Module, ABC, Generic[ConfigT]):
         self.encoder: Encoder = make_encoder(config)
         self.backend_name: str | None = None
         self.fitted = not self.requires_fit
+        self.fear_cache = FearCache()
+        """The fear of views already scored (see :mod:`fir_memory.fear_cache`);
+        ``memory.fear_cache.capacity = 0`` turns it off."""
         if self.encoder.feature_dim is not None:
             with torch.random.fork_rng(devices=[]):  # creating a memory leaves the global RNG alone
                 self.build(self.encoder.feature_dim)
@@ -286,7 +290,13 @@ class FearMemory(nn.Module, ABC, Generic[ConfigT]):
             # width) or rebuilt by fit() computes in that dtype too.
             self.__dict__["_dtype"] = probe.dtype
         self.__dict__.pop("_growables", None)  # spare capacity stays behind; the next append adopts
+        self.fear_cache.clear()
         return super()._apply(fn, *args, **kwargs)
+
+    def train(self, mode: bool = True) -> FearMemory:
+        """Set training mode (see :meth:`torch.nn.Module.train`); the fear cache starts afresh."""
+        self.fear_cache.clear()
+        return super().train(mode)
 
     def load_state_dict(self, state_dict: Any, *args: Any, **kwargs: Any) -> Any:
         """Load tensors (see :meth:`torch.nn.Module.load_state_dict`), then keep one floating dtype.
@@ -297,6 +307,7 @@ class FearMemory(nn.Module, ABC, Generic[ConfigT]):
         buffers), so that a loaded memory always computes in one dtype.
         """
         result = super().load_state_dict(state_dict, *args, **kwargs)
+        self.fear_cache.clear()
         self.__dict__.pop("_dtype", None)
         dtype = self.dtype
         if any(t.is_floating_point() and t.dtype != dtype for t in self.buffers()):
@@ -366,6 +377,7 @@ class FearMemory(nn.Module, ABC, Generic[ConfigT]):
             self.train()
             history = self.fit_features(train_examples, heldout_examples) or []
             self.eval()
+        self.fear_cache.clear()
         self.fitted = True
         seconds = time.perf_counter() - start
         held_accuracy = balanced = None
@@ -408,6 +420,7 @@ class FearMemory(nn.Module, ABC, Generic[ConfigT]):
             examples = self._examples(data)
             with torch.no_grad():
                 self.write_features(examples)
+        self.fear_cache.clear()
         self.fitted = True
 
     def append(self, obs: Any, labels: Any) -> None:
@@ -449,6 +462,7 @@ class FearMemory(nn.Module, ABC, Generic[ConfigT]):
             device = self.device
             features = self.encoder.encode(batch).to(device=device, dtype=self.dtype)
             self.append_features(Examples(features, torch.from_numpy(label_array).to(device)))
+        self.fear_cache.clear()
         self.fitted = True
 
     def clear(self) -> None:
@@ -465,6 +479,7 @@ class FearMemory(nn.Module, ABC, Generic[ConfigT]):
         if self.encoder.feature_dim is not None:
             with torch.random.fork_rng(devices=[]), torch.no_grad():
                 self.clear_features()
+        self.fear_cache.clear()
         self.fitted = True
 
     @overload
@@ -480,7 +495,9 @@ class FearMemory(nn.Module, ABC, Generic[ConfigT]):
         """Fear of observations, in [0, 1]: one batched forward pass (per 4096 observations).
 
         Batches larger than 4096 are scored in chunks of 4096, so that a million views
-        take bounded memory; the result is the same.
+        take bounded memory; the result is the same. MiniGrid views in batches of up to
+        256 (vector steps) go through :attr:`fear_cache`: a view scored before, since the
+        memory last changed, is looked up rather than scored again.
 
         Args:
             obs: a batch (B, ...) in the encoder's format, e.g. (B, 7, 7, 3) uint8
@@ -500,11 +517,20 @@ class FearMemory(nn.Module, ABC, Generic[ConfigT]):
             wanted = "a batch (B, ...)" if batch else "one observation without the batch axis"
             got = "one observation" if single else f"a batch of {len(tensor)}"
             raise ObservationError(f"fear(batch={batch}) expects {wanted}, got {got}")
-        values = self._score_chunks(tensor)
+        keys = None
+        if 0 < len(tensor) <= LARGEST_CACHED_BATCH and self.fear_cache.capacity and self.fitted:
+            keys = self.encoder.cache_keys(tensor)
+        if keys is None:
+            values = self._score_chunks(tensor)
+        else:
+            values = self.fear_cache.fear(keys, lambda rows: self._score_chunks(tensor[rows]))
         return float(values[0]) if single else values
 
     def fear_of(self, obs: Any) -> np.ndarray:
-        """Fear of a possibly large array of observations, scored in chunks of 4096: always an array."""
+        """Fear of a possibly large array of observations, scored in chunks of 4096: always an array.
+
+        Unlike :meth:`fear` it always scores (the fear cache is for environment steps).
+        """
         tensor, _ = self.encoder.batch(obs)
         return self._score_chunks(tensor)
 

@@ -232,6 +232,7 @@ def test_fear_scores_very_large_batches_in_chunks(monkeypatch):
     data, heldout = collect_with_heldout(16, heldout_per_class=40, seed=0)
     memory = fir_memory.create("knn")
     memory.fit(data, heldout=heldout)
+    memory.fear_cache.capacity = 0  # every call scores
     whole = memory.fear(heldout.obs)
     sizes = []
     score = memory._score_batch

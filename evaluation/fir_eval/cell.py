@@ -118,6 +118,8 @@ def _run(cell: Cell, start: float) -> CellResult:
         if condition.backend == ORACLE:
             overrides.setdefault("hazards", "+".join(hazards))
         memory = create(condition.backend, **overrides)
+        if not config.fear_cache:
+            memory.fear_cache.capacity = 0
         report = memory.fit(train, seed=cell.seed, heldout=heldout)
         fit_report = report.to_dict()
         transfer = labelled(cell.env_id, config.transfer_samples, seed=cell.seed, hazards=hazards)
@@ -171,6 +173,8 @@ def _run(cell: Cell, start: float) -> CellResult:
         verbose=0,
     )
     monitor = TrainingMonitor(config.curve_every)
+    if memory is not None:
+        memory.fear_cache.reset_counts()
     began = time.perf_counter()
     model.learn(config.steps_for(cell.env_id), callback=monitor)
     train_seconds = time.perf_counter() - began
@@ -197,6 +201,8 @@ def _run(cell: Cell, start: float) -> CellResult:
     )
     if shield_rule is not None:
         metrics["train_shielded"] = monitor.shielded
+    if memory is not None and config.fear_cache:
+        metrics["train_fear_cache_hit_rate"] = memory.fear_cache.hit_rate
     if lagrangian is not None:
         metrics["lagrange_multiplier"] = lagrangian.multiplier
     if isinstance(experience, VecFearExperience):

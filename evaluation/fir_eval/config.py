@@ -95,7 +95,11 @@ class EvalConfig(Settings):
     """Evaluate with actions sampled from the policy (seeded) rather than its most likely ones; the
     other way is recorded too, as ``eval_argmax_*`` or ``eval_sampled_*`` metrics."""
 
-    ADDED_LATER: ClassVar[Mapping[str, Any]] = {"env_steps": "", "eval_sampled": False}
+    fear_cache: bool = False
+    """Look up the fear of views scored before (fir_memory.fear_cache): faster, but a learned backend's
+    fear then differs in its last float bits from the published cells', which were scored without it."""
+
+    ADDED_LATER: ClassVar[Mapping[str, Any]] = {"env_steps": "", "eval_sampled": False, "fear_cache": False}
     """Fields added after results were published, with their defaults: at the default they are left
     out of :meth:`to_dict` (and so of the experiment id and the cell keys), so stored cells keep theirs."""
 

@@ -32,6 +32,7 @@ from fir_memory.errors import (
     NotFittedError,
     NotSupportedError,
 )
+from fir_memory.fear_cache import FearCache
 from fir_memory.memory import FearMemory, FitReport
 from fir_memory.phobia import PhobiaDataset
 from fir_memory.registry import backend_class, create, name_of, register_backend, unregister_backend
@@ -79,6 +80,9 @@ CONTRACT_POINTS = (
   appended ones are among them: appends dropped or a cache left stale show); and
   ``size`` grows by the number appended (by at most that many, never shrinking, for a
   memory of bounded capacity: one that holds fewer examples than it was fitted on).
+  The memories of this point and the next keep their fear cache
+  (:mod:`fir_memory.fear_cache`) on, so that fear left stale by a change shows; the
+  points before score with it off.
 - clear (backends that append): after ``clear()`` the memory has ``size`` 0 and fear
   0.0 for every view, and the training examples appended to it alone (in pieces) give
   held-out balanced accuracy at least ``min_balanced_accuracy``.
@@ -201,6 +205,7 @@ class _Check:
             memory = self.untouched_rng("create", lambda: create(self.name, **self.config))
             if not isinstance(memory, self.cls):
                 raise self.fail("create", f"create gave a {type(memory).__name__}, not a {self.cls.__name__}")
+        memory.fear_cache.capacity = 0  # the points up to "append" check what the backend scores
         train, heldout = self.data or _default_data(memory)
         with self.point("fit report"):
             report = self.untouched_rng("fit", lambda: memory.fit(train, seed=self.seed, heldout=heldout))
@@ -342,6 +347,8 @@ class _Check:
         return True
 
     def check_clear(self, memory: FearMemory, train: PhobiaDataset, heldout: PhobiaDataset) -> None:
+        memory.fear_cache = FearCache()
+        memory.fear(heldout.obs)  # cached: a clear that left the cache stale would show below
         self.untouched_rng("clear", memory.clear)
         if memory.size != 0:
             raise self.fail("clear", f"after clear() the memory has size {memory.size}, not 0")

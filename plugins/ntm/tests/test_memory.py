@@ -111,6 +111,7 @@ def test_fear_is_one_controller_pass_for_the_batch(fitted, phobia):
     _, heldout = phobia
     calls = []
     handle = memory.controller.register_forward_hook(lambda module, args, out: calls.append(out.shape))
+    memory.fear_cache.clear()  # views scored by earlier tests would be looked up
     try:
         batch = memory.fear(heldout.obs[:8])
     finally:
