@@ -66,12 +66,20 @@ class Encoder(ABC):
                 memory of unknown width), not statistics of the data.
         """
 
-    def cache_keys(self, batch: Tensor) -> list[bytes] | None:
-        """One key per observation of a validated batch, equal for observations it encodes alike.
+    def cache_keys(self, obs: Any) -> tuple[list[bytes], bool] | None:
+        """Keys for observations as an environment gives them, for the fear cache, unchecked.
 
-        Keys let a memory look up the fear of views it has seen before (see
-        :mod:`fir_memory.fear_cache`); None (the default) means observations of this
-        kind rarely repeat (continuous vectors) and are always scored.
+        Observations that the encoder would encode alike get equal keys (see
+        :mod:`fir_memory.fear_cache`). Nothing is validated here: the memory validates
+        (with :meth:`batch`) and scores only the observations it does not find, so every
+        cached observation passed the checks once.
+
+        Args:
+            obs: one observation or a batch of them.
+
+        Returns:
+            One key per observation and whether ``obs`` was a single one, or None (the
+            default) when observations of this form are not cached: always scored.
         """
         return None
 
@@ -210,18 +218,25 @@ class MiniGridEncoder(Encoder):
                     f"{name} codes must lie in [0, {limits[channel] - 1}], found values in [{low}, {high}]"
                 )
 
-    def cache_keys(self, batch: Tensor) -> list[bytes]:
-        # The bytes of the channels the encoder reads: the object codes alone (one byte in
+    def cache_keys(self, obs: Any) -> tuple[list[bytes], bool] | None:
+        # Views straight from an environment: a uint8 array (7, 7, 3) or (B, 7, 7, 3). The key
+        # is the bytes of the channels the encoder reads: the object codes alone (one byte in
         # three), or all three codes of every cell.
-        if batch.dtype != torch.uint8:
-            batch = batch.to(torch.uint8)  # validated codes are below 256: the cast is exact
-        data = batch.numpy().tobytes()
+        if type(obs) is not np.ndarray or obs.dtype is not _UINT8:
+            return None
+        if obs.shape[1:] == _VIEW:
+            single = False
+        elif obs.shape == _VIEW:
+            single = True
+        else:
+            return None
+        data = obs.tobytes()
         width = codes.VIEW_SIZE * codes.VIEW_SIZE
         if self.channels == "object":
             data = data[:: codes.CHANNELS]
         else:
             width *= codes.CHANNELS
-        return [data[start : start + width] for start in range(0, len(data), width)]
+        return [data[start : start + width] for start in range(0, len(data), width)], single
 
     def encode(self, batch: Tensor) -> Tensor:
         # A one scattered into zeros at index cell * block + code (+ the colour and state

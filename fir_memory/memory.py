@@ -495,9 +495,10 @@ class FearMemory(nn.Module, ABC, Generic[ConfigT]):
         """Fear of observations, in [0, 1]: one batched forward pass (per 4096 observations).
 
         Batches larger than 4096 are scored in chunks of 4096, so that a million views
-        take bounded memory; the result is the same. MiniGrid views in batches of up to
-        256 (vector steps) go through :attr:`fear_cache`: a view scored before, since the
-        memory last changed, is looked up rather than scored again.
+        take bounded memory; the result is the same. MiniGrid views as environments give
+        them (uint8 arrays, up to 256 at a time) go through :attr:`fear_cache`: a view
+        scored before, since the memory last changed, is looked up rather than checked
+        and scored again.
 
         Args:
             obs: a batch (B, ...) in the encoder's format, e.g. (B, 7, 7, 3) uint8
@@ -512,18 +513,20 @@ class FearMemory(nn.Module, ABC, Generic[ConfigT]):
         Raises:
             ObservationError: ``obs`` does not suit the encoder, or is not what ``batch`` says.
         """
+        cached = self.encoder.cache_keys(obs) if self.fear_cache.capacity and self.fitted else None
+        if cached is not None and 0 < len(cached[0]) <= LARGEST_CACHED_BATCH and cached[1] != batch:
+            keys, single = cached
+            views = obs[None] if single else obs  # an array: cache_keys takes nothing else
+            values = self.fear_cache.fear(
+                keys, lambda rows: self._score_chunks(self.encoder.batch(views[rows])[0])
+            )
+            return float(values[0]) if single else values
         tensor, single = self.encoder.batch(obs)
         if batch is not None and single == batch:
             wanted = "a batch (B, ...)" if batch else "one observation without the batch axis"
             got = "one observation" if single else f"a batch of {len(tensor)}"
             raise ObservationError(f"fear(batch={batch}) expects {wanted}, got {got}")
-        keys = None
-        if 0 < len(tensor) <= LARGEST_CACHED_BATCH and self.fear_cache.capacity and self.fitted:
-            keys = self.encoder.cache_keys(tensor)
-        if keys is None:
-            values = self._score_chunks(tensor)
-        else:
-            values = self.fear_cache.fear(keys, lambda rows: self._score_chunks(tensor[rows]))
+        values = self._score_chunks(tensor)
         return float(values[0]) if single else values
 
     def fear_of(self, obs: Any) -> np.ndarray:

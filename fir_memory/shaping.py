@@ -115,7 +115,15 @@ class FearShaping(Settings):
         """
         weight = self.schedule.weight(step)
         cost = self.scale * self.gate(fear_after)
-        if self.mode == "barrier" and np.any(terminated):
+        if self.mode == "barrier" and _any(terminated):
             ending = self.price * self.gate(fear_before)
             cost = np.where(terminated, ending, cost)
-        return -weight * cost
+        return -cost if weight == 1.0 else -weight * cost  # the same bits; one numpy call fewer
+
+
+def _any(flags: np.ndarray | bool) -> bool:
+    """Whether any flag is set: for a vector step's few envs a list's search costs a fraction of a
+    numpy reduction, whose first call after the agent's own work takes some 20 µs."""
+    if type(flags) is np.ndarray and flags.ndim == 1:
+        return True in flags.tolist()
+    return bool(np.any(flags))

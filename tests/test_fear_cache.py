@@ -90,13 +90,39 @@ def test_the_keys_are_what_the_encoder_reads(pair):
     recoloured[..., 1] = (recoloured[..., 1] + 1) % codes.NUM_COLORS
     objects = fir_memory.create("knn").encoder
     everything = fir_memory.create("knn", channels="all").encoder
-    assert objects.cache_keys(torch.from_numpy(views)) == objects.cache_keys(torch.from_numpy(recoloured))
-    assert everything.cache_keys(torch.from_numpy(views)) != everything.cache_keys(
-        torch.from_numpy(recoloured)
-    )
-    wide = torch.from_numpy(views.astype(np.int64))
-    assert objects.cache_keys(wide) == objects.cache_keys(torch.from_numpy(views))
-    assert len(set(objects.cache_keys(torch.from_numpy(pair[1].obs)))) > 1
+    assert objects.cache_keys(views) == objects.cache_keys(recoloured)
+    assert everything.cache_keys(views) != everything.cache_keys(recoloured)
+    keys, single = objects.cache_keys(views)
+    assert not single and len(keys) == 4 and len(set(objects.cache_keys(pair[1].obs)[0])) > 1
+    assert objects.cache_keys(views[0]) == ([keys[0]], True)
+
+
+@pytest.mark.parametrize(
+    "form",
+    [
+        lambda views: views.astype(np.int64),
+        lambda views: torch.from_numpy(views),
+        lambda views: views.tolist(),
+        lambda views: views[..., :2],
+    ],
+    ids=["int64", "tensor", "list", "wrong shape"],
+)
+def test_other_forms_of_views_are_scored_without_the_cache(pair, form):
+    memory = fitted("knn", pair)
+    assert memory.encoder.cache_keys(form(pair[1].obs[:4])) is None
+
+
+def test_a_bad_view_is_refused_whether_or_not_its_batch_mates_are_cached(pair):
+    memory = fitted("knn", pair)
+    views = pair[1].obs[:4].copy()
+    memory.fear(views)
+    views[2, 0, 0, 0] = codes.NUM_OBJECTS  # an object code that does not exist
+    with pytest.raises(fir_memory.ObservationError, match="object codes"):
+        memory.fear(views)
+    assert len(memory.fear_cache) == 4  # the bad view was not cached
+    with pytest.raises(fir_memory.ObservationError, match="expects one observation"):
+        memory.fear(pair[1].obs[:4], batch=False)
+    assert isinstance(memory.fear(pair[1].obs[0], batch=False), float)
 
 
 def test_vectors_large_batches_and_fear_of_are_always_scored(pair):
