@@ -12,7 +12,7 @@ from __future__ import annotations
 import os
 import statistics
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
 import numpy as np
@@ -61,25 +61,36 @@ def paired_seconds(
     return statistics.median(times[0]), statistics.median(times[1])
 
 
+Trainer = Callable[[FearMemory | None], Iterator[tuple[int, float]]]
+"""A training run in segments: with fear from the memory or plain (None), each ``next`` runs one
+PPO update (rollout and epochs) and gives the steps so far and the seconds spent so far between
+the fear wrappers' two clocks."""
+
+
 def training_overhead(
-    run: Callable[[object | None], tuple[float, float]],
+    trainer: Trainer,
     memory: FearMemory,
     rounds: int,
     envs: int,
     *,
+    segments: int,
     cache: bool = True,
 ) -> tuple[float, str]:
-    """Steps per second of ``run(memory)`` over ``run(None)``, alternated for ``rounds`` pairs.
+    """Steps per second of a training run with fear over a plain one, the two run in lock-step.
 
-    Each run with fear starts from an empty fear cache, so that every run pays for the
-    views it has not seen yet, as a training run would.
+    Each round runs one training with fear and one plain, one update of one then one
+    update of the other, ``segments`` updates each, so that a slow spell of the
+    machine (on a shared machine whole seconds run 20% slower or faster) falls on
+    both alike. A round's ratio is the two runs' steps per second; the figure is the
+    median over rounds. Each round's run with fear starts from an empty fear cache, so
+    that it pays for the views it has not seen yet, as a training run would.
 
     Args:
-        run: one training run, with fear from ``memory`` or plain (None); returns its steps per second
-            and the share of its time spent between the fear wrappers' clocks.
+        trainer: makes a training run (see :data:`Trainer`).
         memory: the fitted memory.
-        rounds: pairs of runs after one plain warm-up run.
+        rounds: pairs of runs, after one plain warm-up update.
         envs: environments per vector step, to turn the share into microseconds per vector step.
+        segments: updates per run.
         cache: whether the memory's fear cache is on (False: every view is scored).
 
     Returns:
@@ -91,27 +102,34 @@ def training_overhead(
     capacity = memory.fear_cache.capacity
     memory.fear_cache.capacity = capacity if cache else 0
     try:
-        run(None)  # warm-up
-        with_fear, plain, shares, plain_shares, hit_rates = [], [], [], [], []
+        next(trainer(None))  # warm-up
+        ratios, speeds, plain_speeds, shares, hit_rates = [], [], [], [], []
         for _ in range(rounds):
             memory.fear_cache.clear()
             memory.fear_cache.reset_counts()
-            speed, share = run(memory)
-            with_fear.append(speed)
-            shares.append(share)
+            runs = (trainer(memory), trainer(None))
+            seconds, steps, clocks = [0.0, 0.0], [0, 0], [0.0, 0.0]
+            for _ in range(segments):
+                for side, run in enumerate(runs):
+                    start = time.perf_counter()
+                    steps[side], clocks[side] = next(run)
+                    seconds[side] += time.perf_counter() - start
+            speed, plain = steps[0] / seconds[0], steps[1] / seconds[1]
+            ratios.append(speed / plain)
+            speeds.append(speed)
+            plain_speeds.append(plain)
+            shares.append(clocks[0] / seconds[0] - clocks[1] / seconds[1])  # less what the clocks cost
             hit_rates.append(memory.fear_cache.hit_rate)
-            speed, share = run(None)
-            plain.append(speed)
-            plain_shares.append(share)
     finally:
         torch.set_num_threads(threads)
         memory.fear_cache.capacity = capacity
-    ratio = statistics.median(f / p for f, p in zip(with_fear, plain, strict=True))
-    share = statistics.median(shares) - statistics.median(plain_shares)  # less what the clocks cost
-    speed = statistics.median(with_fear)
+    ratio = statistics.median(ratios)
+    share = statistics.median(shares)
+    speed = statistics.median(speeds)
     note = (
-        f"median {speed:.0f} vs {statistics.median(plain):.0f} steps/s; {share:.1%} of the time in the "
-        f"fear wrappers, {share * envs / speed * 1e6:.0f} us per vector step (1 - share = {1 - share:.3f})"
+        f"median {speed:.0f} vs {statistics.median(plain_speeds):.0f} steps/s, rounds {min(ratios):.3f}-"
+        f"{max(ratios):.3f}; {share:.1%} of the time in the fear wrappers, "
+        f"{share * envs / speed * 1e6:.0f} us per vector step (1 - share = {1 - share:.3f})"
     )
     if cache:
         note += f"; {statistics.median(hit_rates):.1%} of views from the fear cache"

@@ -6,9 +6,10 @@ training loop would be, on a ``SyncVectorEnv`` of 8 MiniGrid envs (LavaGapS7,
 400-step episodes, the harness's env wrappers), with the harness's CNN policy,
 rollouts of 128 steps, 4 epochs of minibatches of 256 and a learning rate of 0,
 so that both runs see the same trajectories and differ only by the fear reward.
-Runs with ``GymVecFearReward`` and plain ones alternate; the figure is the median
-over pairs of each pair's steps-per-second ratio, and the share of the time spent
-in the fear wrappers is timed between two clocks, as there.
+A run with ``GymVecFearReward`` and a plain one advance in lock-step, one update
+each in turn; the figure is the median over rounds of their steps-per-second
+ratio, and the share of the time spent in the fear wrappers is timed between two
+clocks, as there.
 
 Acting only: a rollout loop over the same vector env, actions from a small torch
 policy, runs in alternation plain, with one ``FearReward`` around each
@@ -23,6 +24,7 @@ from __future__ import annotations
 
 import statistics
 import time
+from collections.abc import Iterator
 from functools import partial
 from typing import Any
 
@@ -47,7 +49,7 @@ ENV = "MiniGrid-LavaGapS7-v0"
 ENVS = 8
 STEPS = 4000
 ROUNDS = 5
-TRAINING_STEPS = 8192
+TRAINING_SEGMENTS = 8
 TRAINING_ROUNDS = 7
 ROLLOUT = 128
 EPOCHS = 4
@@ -86,16 +88,15 @@ class ActorCritic(nn.Module):
         return torch.distributions.Categorical(logits=self.policy(hidden)), self.value(hidden).squeeze(1)
 
 
-def train(envs: VectorEnv, steps: int, gamma: float = 0.99, lam: float = 0.95) -> tuple[int, float]:
-    """A plain PPO (clipped objective, GAE) for about ``steps`` env steps: the steps run and their seconds."""
+def train(envs: VectorEnv, gamma: float = 0.99, lam: float = 0.95) -> Iterator[int]:
+    """A plain PPO (clipped objective, GAE), one update per ``next``: the env steps run so far."""
     torch.manual_seed(0)
     agent = ActorCritic(int(envs.single_action_space.n))  # type: ignore[attr-defined]
     optimizer = torch.optim.Adam(agent.parameters(), lr=0.0, eps=1e-5)
     n = envs.num_envs
     obs, _ = envs.reset(seed=0)
-    start = time.perf_counter()
-    updates = steps // (ROLLOUT * n)
-    for _ in range(updates):
+    steps = 0
+    while True:
         views, actions, log_probs, values, rewards, dones = [], [], [], [], [], []
         for _ in range(ROLLOUT):
             view = torch.as_tensor(obs)
@@ -135,23 +136,24 @@ def train(envs: VectorEnv, steps: int, gamma: float = 0.99, lam: float = 0.95) -
                 loss.backward()
                 nn.utils.clip_grad_norm_(agent.parameters(), 0.5)
                 optimizer.step()
-    return updates * ROLLOUT * n, time.perf_counter() - start
+        steps += ROLLOUT * n
+        yield steps
 
 
-def training_run(memory) -> tuple[float, float]:
-    """Steps per second of one training run, and the share of its time spent in the fear wrappers."""
+def trainer(memory) -> Iterator[tuple[int, float]]:
+    """One update per ``next``: the steps so far and the seconds so far between the fear wrappers' clocks."""
     inner = Clock(SyncVectorEnv([partial(make_training_env, ENV, 400)] * ENVS))
     envs = inner if memory is None else GymVecFearReward(inner, memory, scale=0.01)
     outer = Clock(envs)
-    steps, seconds = train(outer, TRAINING_STEPS)
-    return steps / seconds, (outer.seconds - inner.seconds) / seconds
+    for steps in train(outer):
+        yield steps, outer.seconds - inner.seconds
 
 
 @pytest.mark.parametrize("name", backend_names())
 def test_gym_vector_training_overhead(name, phobia_pair):
     memory = fir_memory.create(name)
     memory.fit(phobia_pair[0], heldout=phobia_pair[1])
-    ratio, note = training_overhead(training_run, memory, TRAINING_ROUNDS, ENVS)
+    ratio, note = training_overhead(trainer, memory, TRAINING_ROUNDS, ENVS, segments=TRAINING_SEGMENTS)
     section = "gymnasium vector training: PPO steps/s with GymVecFearReward / plain (8 envs)"
     record(section, name, ratio, f">= {TARGET:g}", ratio >= TARGET, note)
 

@@ -4,9 +4,10 @@ PPO runs with a learning rate of 0, so that both runs see exactly the same
 trajectories (the policy never changes) and the only difference between them is
 the cost of the fear reward, not what a differently rewarded agent happens to do.
 Every other part of PPO (rollouts, advantage estimates, four epochs of gradients)
-runs as usual. Runs alternate, a run with fear and one without making a pair,
-and the figure is the median over pairs of each pair's ratio, so that a slow
-spell of the machine slows both runs of a pair alike.
+runs as usual. A run with fear and a plain one advance in lock-step, one PPO
+update of one and then one of the other, so that a slow spell of the machine
+slows both alike; the figure is the median over rounds of the two runs'
+steps-per-second ratio (see ``conftest.training_overhead``).
 
 The share of the training time spent in the fear wrappers is timed inside each
 run too, by two clocks, one above the fear stack and one below it; the plain run
@@ -20,6 +21,7 @@ and the memory's numpy and torch calls start from cold caches every step.
 from __future__ import annotations
 
 import time
+from collections.abc import Iterator
 
 import pytest
 from stable_baselines3 import PPO
@@ -33,7 +35,8 @@ from fir_memory.vec_reward import VecFearReward
 
 from .conftest import record, training_overhead
 
-STEPS = 8192
+SEGMENTS = 8
+"""PPO updates of 1,024 steps per run (8,192 steps)."""
 ROUNDS = 7
 ENV = "MiniGrid-LavaGapS7-v0"
 TARGET = 0.95
@@ -57,8 +60,8 @@ class Clock(VecEnvWrapper):
         return result
 
 
-def run(memory) -> tuple[float, float]:
-    """Steps per second of one PPO run, and the share of its time spent in the fear wrappers."""
+def trainer(memory) -> Iterator[tuple[int, float]]:
+    """PPO one update at a time: the steps so far and the seconds so far between the fear wrappers' clocks."""
     inner = Clock(make_training_venv(ENV, 8, 400, seed=0))
     venv = inner if memory is None else VecFearReward(inner, memory, scale=0.01)
     outer = Clock(venv)
@@ -73,10 +76,11 @@ def run(memory) -> tuple[float, float]:
         seed=0,
         device="cpu",
     )
-    start = time.perf_counter()
-    model.learn(STEPS)
-    seconds = time.perf_counter() - start
-    return model.num_timesteps / seconds, (outer.seconds - inner.seconds) / seconds
+    update = model.n_steps * model.n_envs
+    model.learn(update)
+    while True:
+        yield model.num_timesteps, outer.seconds - inner.seconds
+        model.learn(update, reset_num_timesteps=False)
 
 
 @pytest.mark.parametrize("cache", ["cache", "no cache"])
@@ -84,7 +88,7 @@ def run(memory) -> tuple[float, float]:
 def test_training_overhead(name, cache, phobia_pair):
     memory = fir_memory.create(name)
     memory.fit(phobia_pair[0], heldout=phobia_pair[1])
-    ratio, note = training_overhead(run, memory, ROUNDS, 8, cache=cache == "cache")
+    ratio, note = training_overhead(trainer, memory, ROUNDS, 8, segments=SEGMENTS, cache=cache == "cache")
     if cache == "cache":  # the library's default: the target
         record("training: PPO steps/s with VecFearReward / plain PPO (8 envs)", name, ratio,
                f">= {TARGET:g}", ratio >= TARGET, note)  # fmt: skip
