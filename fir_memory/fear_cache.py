@@ -10,7 +10,7 @@ the policy's and the environments' work.
 A cached fear is the value scored when the view was first seen. A learned
 backend's fear of a view can differ in its last float bits with the other views
 of its batch (matrix products block differently by batch size), so fear with the
-cache can differ from fear without it by about 1e-7; a run is still
+cache can differ from fear without it by up to a few 1e-6; a run is still
 reproducible, seed for seed. Memories that store exact values (kNN over one-hot
 views, the oracle) give identical fear either way.
 """
