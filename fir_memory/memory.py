@@ -513,7 +513,7 @@ class FearMemory(nn.Module, ABC, Generic[ConfigT]):
         Raises:
             ObservationError: ``obs`` does not suit the encoder, or is not what ``batch`` says.
         """
-        cached = self.encoder.cache_keys(obs) if self.fear_cache.capacity and self.fitted else None
+        cached = self.encoder.cache_keys(obs) if self.fear_cache.enabled and self.fitted else None
         # (A batch= that contradicts obs takes the long way below, which says so.)
         if cached is not None and 0 < len(cached[0]) <= LARGEST_CACHED_BATCH and cached[1] != batch:
             keys, single = cached
