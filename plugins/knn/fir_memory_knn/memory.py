@@ -49,12 +49,14 @@ import torch
 from torch import Tensor
 
 from fir_memory.backend import Examples, FearMemory, MemoryConfig, append_rows, require
-from fir_memory_knn.search import BinaryIndex, DenseIndex, unpack_bits
+from fir_memory_knn.search import BinaryIndex, DenseIndex, SmallBinaryIndex, unpack_bits
 
 SMALL = 8192
 """Bit-packed memories up to this size keep a float copy of their rows for small batches."""
 SMALL_WORK = 1 << 18
 """Batches with queries x stored rows up to this are searched through the float copy."""
+Stamp = tuple[int, int, int]
+"""Which stored rows a search index was built for (see ``KNNMemory._stamp``)."""
 RELIEF_SAMPLE = 2048
 """ReliefF looks at most this many training examples (drawn under the fit's seed)."""
 RELIEF_NEIGHBOURS = 5
@@ -100,7 +102,7 @@ class KNNMemory(FearMemory[KNNConfig]):
         self.register_buffer("values", torch.zeros(0))
         # Per-feature weights learnt by ReliefF at fit (empty: unweighted).
         self.register_buffer("feature_scale", torch.zeros(0))
-        self._index: tuple[tuple[int, int, int], BinaryIndex | DenseIndex, DenseIndex | None] | None = None
+        self._index: tuple[Stamp, BinaryIndex | DenseIndex, SmallBinaryIndex | None] | None = None
 
     @property
     def binary(self) -> bool:
@@ -173,7 +175,7 @@ class KNNMemory(FearMemory[KNNConfig]):
         self.fit_details["stored"] = len(train)
         self.fit_details["storage"] = "bit-packed" if self.binary else "float32"
 
-    def index(self, batch: int = 1) -> BinaryIndex | DenseIndex:
+    def index(self, batch: int = 1) -> BinaryIndex | DenseIndex | SmallBinaryIndex:
         """The search structure over the stored examples for a batch of ``batch`` queries.
 
         Rebuilt when the examples change. A small bit-packed memory also keeps a float
@@ -189,14 +191,15 @@ class KNNMemory(FearMemory[KNNConfig]):
             else:
                 index = BinaryIndex(self.packed, self.popcounts)
                 if len(self.packed) <= SMALL:
-                    copy = DenseIndex(unpack_bits(self.packed)[:, : self.encoder.feature_dim].to(self.dtype))
+                    rows = unpack_bits(self.packed)[:, : self.encoder.feature_dim]
+                    copy = SmallBinaryIndex(rows.to(self.dtype))
             self._index = (stamp, index, copy)
         _, index, copy = self._index
-        if copy is not None and batch * copy.keys.shape[0] <= SMALL_WORK:
+        if copy is not None and batch * len(copy) <= SMALL_WORK:
             return copy
         return index
 
-    def _stamp(self) -> tuple[int, int, int]:
+    def _stamp(self) -> Stamp:
         # Which rows an index was built for. Writes and loads replace the stored tensors
         # (a new address: the cached index keeps the old ones alive); appends keep the
         # address of a storage with room to spare but change the number of rows, and never
@@ -221,8 +224,9 @@ class KNNMemory(FearMemory[KNNConfig]):
         elif self.config.kernel == "gaussian":
             weights = distance.div_(-self.config.bandwidth).exp_()
         else:
-            return self.values[index].mean(dim=1)
-        return (weights * self.values[index]).sum(dim=1) / weights.sum(dim=1).clamp_min_(1e-30)
+            return self.values.take(index).mean(dim=1)
+        votes = self.values.take(index)  # values[index], in a third of the time at a step's sizes
+        return (weights * votes).sum(dim=1) / weights.sum(dim=1).clamp_min_(1e-30)
 
 
 def relief_weights(features: Tensor, labels: Tensor, neighbours: int = RELIEF_NEIGHBOURS) -> Tensor:

@@ -1,9 +1,15 @@
 """Exact k-nearest-neighbour search over stored feature rows, chunked and batched.
 
-Two indexes, both exact:
+Three indexes, all exact:
 
 - :class:`DenseIndex` keeps float32 rows and ranks them by squared Euclidean or
   cosine distance: one matrix product and one top-k per chunk of rows.
+- :class:`SmallBinaryIndex` keeps the 0/1 rows of a small memory unpacked, as the
+  columns of a (F, N) float32 matrix, for small batches: one contiguous product
+  and one top-k, the fewest operations a search can take (a product with a
+  transposed (N, F) matrix costs twice as much at the sizes of an environment
+  step). Its distances are integers below 2^24, exact in float32 whatever the
+  order of the product's sums, so it ranks exactly as the other two do.
 - :class:`BinaryIndex` keeps 0/1 rows bit-packed (one bit per feature: 1/32 of
   float32) and ranks them by Hamming distance, which for 0/1 vectors equals the
   squared Euclidean distance. Each chunk of rows is unpacked through a 256-entry
@@ -114,6 +120,42 @@ class DenseIndex:
         if self.metric == "cosine":
             return torch.addmm(torch.ones(()), queries, keys.T, alpha=-1.0)
         return torch.addmm(norms, queries, keys.T, alpha=-2.0).add_(query_norms).clamp_min_(0.0)
+
+
+class SmallBinaryIndex:
+    """0/1 rows as the columns of a float32 (F, N) matrix, ranked by squared Euclidean distance.
+
+    Args:
+        rows: the stored 0/1 rows (N, F), float32.
+    """
+
+    def __init__(self, rows: Tensor) -> None:
+        self.columns = rows.T.contiguous()
+        self.ones = rows.sum(dim=1)
+
+    def __len__(self) -> int:
+        return self.columns.shape[1]
+
+    def extend(self, rows: Tensor) -> None:
+        """Add stored rows (K, F) at the end in amortised O(len(rows))."""
+        append_rows(self, "columns", rows.T, dim=1)
+        append_rows(self, "ones", rows.sum(dim=1))
+
+    def search(self, queries: Tensor, k: int) -> tuple[Tensor, Tensor]:
+        """Distances and indices (B, k) of the k nearest rows of each 0/1 query (B, F), nearest first."""
+        # |q - x|^2 = |q| + |x| - 2 q.x for 0/1 vectors, every term an exact integer. Rows
+        # are ranked in blocks of CHUNK like DenseIndex's, so that ties fall alike.
+        rows = len(self)
+        query_ones = queries.sum(dim=1, keepdim=True)
+        best = []
+        for start in range(0, rows, CHUNK):
+            end = min(start + CHUNK, rows)
+            distance = torch.addmm(
+                self.ones[start:end], queries, self.columns[:, start:end], alpha=-2.0
+            ).add_(query_ones)
+            values, index = torch.topk(distance, min(k, end - start), largest=False)
+            best.append((values, index + start) if start else (values, index))
+        return _merge(best, min(k, rows), largest=False)
 
 
 class BinaryIndex:

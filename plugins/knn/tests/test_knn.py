@@ -143,6 +143,23 @@ def test_binary_search_equals_brute_force_also_across_chunks_and_uneven_rows(row
     assert torch.equal(brute.gather(1, index), distance)
 
 
+@pytest.mark.parametrize("rows", [100, 4096 + 37])
+def test_the_small_index_ranks_ties_as_the_dense_index_does_also_after_an_extend(rows):
+    # Few features and few ones: most distances tie, so the neighbours chosen at the k-th
+    # distance, and their order, show whether the two searches break ties alike.
+    from fir_memory_knn.search import DenseIndex, SmallBinaryIndex
+
+    generator = torch.Generator().manual_seed(rows)
+    stored = (torch.rand(rows, 12, generator=generator) < 0.2).float()
+    queries = (torch.rand(16, 12, generator=generator) < 0.2).float()
+    expected = DenseIndex(stored).search(queries, 7)
+    small = SmallBinaryIndex(stored[:50])
+    small.extend(stored[50:])
+    for index in (SmallBinaryIndex(stored), small):
+        distance, order = index.search(queries, 7)
+        assert torch.equal(distance, expected[0]) and torch.equal(order, expected[1])
+
+
 def test_binary_index_refuses_what_it_cannot_hold_exactly():
     from fir_memory_knn.search import BinaryIndex
 
