@@ -6,10 +6,11 @@ Three indexes, all exact:
   cosine distance: one matrix product and one top-k per chunk of rows.
 - :class:`SmallBinaryIndex` keeps the 0/1 rows of a small memory unpacked, as the
   columns of a (F, N) float32 matrix, for small batches: one contiguous product
-  and one top-k, the fewest operations a search can take (a product with a
-  transposed (N, F) matrix costs twice as much at the sizes of an environment
-  step). Its distances are integers below 2^24, exact in float32 whatever the
-  order of the product's sums, so it ranks exactly as the other two do.
+  and one top-k per chunk (a product with a transposed (N, F) matrix costs twice
+  as much at the sizes of an environment step). Its distances are integers below
+  2^24, exact in float32 whatever the order of the product's sums, so they are
+  the other two's; fed to the same top-k in the same chunks as DenseIndex's, they
+  break ties as DenseIndex does over the same rows.
 - :class:`BinaryIndex` keeps 0/1 rows bit-packed (one bit per feature: 1/32 of
   float32) and ranks them by Hamming distance, which for 0/1 vectors equals the
   squared Euclidean distance. Each chunk of rows is unpacked through a 256-entry
