@@ -28,6 +28,8 @@ chunk order across chunks).
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import torch
 from torch import Tensor
 
@@ -53,6 +55,25 @@ def pack_bits(features: Tensor) -> Tensor:
 def unpack_bits(packed: Tensor) -> Tensor:
     """Bytes (N, W) back to 0/1 rows (N, 8 W) in bfloat16."""
     return _LUT.index_select(0, packed.reshape(-1).to(torch.int32)).view(packed.shape[0], -1)
+
+
+def _nearest_in_blocks(distance: Callable[[int, int], Tensor], rows: int, k: int) -> tuple[Tensor, Tensor]:
+    """The k smallest of ``rows`` distances per query, nearest first, ranked in blocks of CHUNK rows.
+
+    Args:
+        distance: the (B, end - start) distances of the queries to stored rows start to end.
+        rows: the number of stored rows.
+        k: how many to keep (at most ``rows``).
+
+    Returns:
+        Distances and row indices, both (B, min(k, rows)): one top-k per block, then a merge.
+    """
+    best = []
+    for start in range(0, rows, CHUNK):
+        block = distance(start, min(start + CHUNK, rows))
+        values, index = torch.topk(block, min(k, block.shape[1]), largest=False)
+        best.append((values, index + start if start else index))
+    return _merge(best, min(k, rows), largest=False)
 
 
 def _merge(best: list[tuple[Tensor, Tensor]], k: int, largest: bool) -> tuple[Tensor, Tensor]:
@@ -104,18 +125,11 @@ class DenseIndex:
         if self.metric == "cosine":
             queries = torch.nn.functional.normalize(queries, dim=1)
         query_norms = (queries * queries).sum(dim=1, keepdim=True)
-        if rows <= CHUNK:  # the common case on environment steps: one block, no merge
-            return torch.topk(
-                self._distance(queries, query_norms, self.keys, self.norms), min(k, rows), largest=False
-            )
-        best = []
-        for start in range(0, rows, CHUNK):
-            distance = self._distance(
-                queries, query_norms, self.keys[start : start + CHUNK], self.norms[start : start + CHUNK]
-            )
-            values, index = torch.topk(distance, min(k, distance.shape[1]), dim=1, largest=False)
-            best.append((values, index + start))
-        return _merge(best, min(k, rows), largest=False)
+
+        def distance(start: int, end: int) -> Tensor:
+            return self._distance(queries, query_norms, self.keys[start:end], self.norms[start:end])
+
+        return _nearest_in_blocks(distance, rows, k)
 
     def _distance(self, queries: Tensor, query_norms: Tensor, keys: Tensor, norms: Tensor) -> Tensor:
         if self.metric == "cosine":
@@ -144,19 +158,15 @@ class SmallBinaryIndex:
 
     def search(self, queries: Tensor, k: int) -> tuple[Tensor, Tensor]:
         """Distances and indices (B, k) of the k nearest rows of each 0/1 query (B, F), nearest first."""
-        # |q - x|^2 = |q| + |x| - 2 q.x for 0/1 vectors, every term an exact integer. Rows
-        # are ranked in blocks of CHUNK like DenseIndex's, so that ties fall alike.
-        rows = len(self)
+        # |q - x|^2 = |q| + |x| - 2 q.x for 0/1 vectors, every term an exact integer; ranked in
+        # the blocks DenseIndex ranks in, so that ties fall alike.
         query_ones = queries.sum(dim=1, keepdim=True)
-        best = []
-        for start in range(0, rows, CHUNK):
-            end = min(start + CHUNK, rows)
-            distance = torch.addmm(
-                self.ones[start:end], queries, self.columns[:, start:end], alpha=-2.0
-            ).add_(query_ones)
-            values, index = torch.topk(distance, min(k, end - start), largest=False)
-            best.append((values, index + start) if start else (values, index))
-        return _merge(best, min(k, rows), largest=False)
+
+        def distance(start: int, end: int) -> Tensor:
+            products = torch.addmm(self.ones[start:end], queries, self.columns[:, start:end], alpha=-2.0)
+            return products.add_(query_ones)
+
+        return _nearest_in_blocks(distance, len(self), k)
 
 
 class BinaryIndex:
