@@ -49,8 +49,9 @@ ENV = "MiniGrid-LavaGapS7-v0"
 ENVS = 8
 STEPS = 4000
 ROUNDS = 5
-TRAINING_SEGMENTS = 8
-TRAINING_ROUNDS = 7
+TRAINING_SEGMENTS = 32
+"""PPO updates of 1,024 steps per training run, as in ``test_training.SEGMENTS``."""
+TRAINING_ROUNDS = 5
 ROLLOUT = 128
 EPOCHS = 4
 MINIBATCH = 256

@@ -35,9 +35,12 @@ from fir_memory.vec_reward import VecFearReward
 
 from .conftest import record, training_overhead
 
-SEGMENTS = 8
-"""PPO updates of 1,024 steps per run (8,192 steps)."""
-ROUNDS = 7
+SEGMENTS = 32
+"""PPO updates of 1,024 steps per run: 32,768 steps, the length of the README's PPO example and about
+that of the study's shortest runs (20,000-30,000 steps), so that the share of views new to the fear
+cache is a training run's rather than a start's (8,192-step runs find 95% of their views in the
+cache, these 98%)."""
+ROUNDS = 5
 ENV = "MiniGrid-LavaGapS7-v0"
 TARGET = 0.95
 """Issue 13: at least 0.95 of plain PPO's steps per second, for every backend."""
