@@ -41,6 +41,10 @@ class Encoder(ABC):
     binary: bool
     """True when every feature is 0 or 1 (a backend may then use bit-packed search)."""
 
+    ones_per_view: int | None = None
+    """The number of ones in every encoded observation, where that is fixed (a one-hot per
+    cell); None where it is not known. A binary search may then skip counting them."""
+
     @abstractmethod
     def batch(self, obs: Any) -> tuple[Tensor, bool]:
         """Validate observations and give them a batch axis.
@@ -138,6 +142,7 @@ class MiniGridEncoder(Encoder):
         self.feature_dim = cells * self.block
         self.binary = focus_sigma is None
         per_cell = 3 if channels == "all" else 1
+        self.ones_per_view = cells * per_cell if self.binary else None
         starts = torch.arange(cells) * self.block
         if channels == "all":
             starts = starts.view(cells, 1) + torch.tensor(

@@ -30,6 +30,19 @@ def test_one_hot_marks_each_cell_object():
     assert encoder.binary
 
 
+@pytest.mark.parametrize("channels", ["object", "all"])
+def test_ones_per_view_is_what_every_encoded_view_holds(channels):
+    # Random codes, the unseen code 0 included: each cell's block is a one-hot whatever its code.
+    views = np.random.default_rng(0).integers(0, 3, size=(64, 7, 7, 3)).astype(np.uint8)
+    encoder = MiniGridEncoder(channels=channels)
+    for batch in (views[:8], views):  # numpy and torch encodings
+        sums = encoder.encode(encoder.batch(batch)[0]).sum(dim=1)
+        assert encoder.ones_per_view == (49 if channels == "object" else 147)
+        assert (sums == encoder.ones_per_view).all()
+    assert MiniGridEncoder(focus_sigma=1.0).ones_per_view is None  # weighted: not 0/1
+    assert VectorEncoder().ones_per_view is None
+
+
 def test_all_channels_add_colour_and_state_blocks():
     view = empty_view()
     view[2, 4] = (codes.BALL, 2, 0)

@@ -52,9 +52,9 @@ from fir_memory.backend import Examples, FearMemory, MemoryConfig, append_rows, 
 from fir_memory_knn.search import BinaryIndex, DenseIndex, SmallBinaryIndex, unpack_bits
 
 SMALL = 8192
-"""Bit-packed memories up to this size keep a float copy of their rows for small batches."""
+"""Bit-packed memories up to this size keep their rows unpacked too, for small batches."""
 SMALL_WORK = 1 << 18
-"""Batches with queries x stored rows up to this are searched through the float copy."""
+"""Batches with queries x stored rows up to this are searched through the unpacked rows."""
 Stamp = tuple[int, int, int]
 """Which stored rows a search index was built for (see ``KNNMemory._stamp``)."""
 RELIEF_SAMPLE = 2048
@@ -178,10 +178,11 @@ class KNNMemory(FearMemory[KNNConfig]):
     def index(self, batch: int = 1) -> BinaryIndex | DenseIndex | SmallBinaryIndex:
         """The search structure over the stored examples for a batch of ``batch`` queries.
 
-        Rebuilt when the examples change. A small bit-packed memory also keeps a float
-        copy of its rows (at most SMALL x F floats, not saved) and searches small
-        batches through it: the same exact distances in fewer operations, which is what
-        counts on every environment step; large batches go through the bit-packed rows.
+        Rebuilt when the examples change. A small bit-packed memory also keeps its rows
+        unpacked (a float and an int8 copy, at most SMALL x F each, not saved) and
+        searches small batches through them: the same exact distances in fewer
+        operations, which is what counts on every environment step; large batches go
+        through the bit-packed rows.
         """
         stamp = self._stamp()
         if self._index is None or self._index[0] != stamp:
@@ -192,7 +193,7 @@ class KNNMemory(FearMemory[KNNConfig]):
                 index = BinaryIndex(self.packed, self.popcounts)
                 if len(self.packed) <= SMALL:
                     rows = unpack_bits(self.packed)[:, : self.encoder.feature_dim]
-                    copy = SmallBinaryIndex(rows.to(self.dtype))
+                    copy = SmallBinaryIndex(rows.to(self.dtype), self.encoder.ones_per_view)
             self._index = (stamp, index, copy)
         _, index, copy = self._index
         if copy is not None and batch * len(copy) <= SMALL_WORK:
@@ -219,14 +220,19 @@ class KNNMemory(FearMemory[KNNConfig]):
 
     def score(self, features: Tensor) -> Tensor:
         distance, index = self.neighbours(self._weigh(features))
-        if self.config.kernel == "inverse":
-            weights = distance.add_(self.config.delta).reciprocal_()
-        elif self.config.kernel == "gaussian":
-            weights = distance.div_(-self.config.bandwidth).exp_()
-        else:
-            return self.values.take(index).mean(dim=1)
         votes = self.values.take(index)  # values[index], in a third of the time at a step's sizes
-        return (weights * votes).sum(dim=1) / weights.sum(dim=1).clamp_min_(1e-30)
+        kernel = self.config.kernel
+        if kernel == "uniform":
+            return votes.mean(dim=1)
+        if kernel == "inverse":
+            weights = distance.add_(self.config.delta).reciprocal_()
+        else:
+            weights = distance.div_(-self.config.bandwidth).exp_()
+        total = weights.sum(dim=1)
+        if kernel != "inverse" or not self.binary:  # weights that may all be 0 (far or underflowing)
+            total = total.clamp_min_(1e-30)
+        # (Binary distances are at most F: inverse weights of at least 1 / (F + delta).)
+        return (weights * votes).sum(dim=1) / total
 
 
 def relief_weights(features: Tensor, labels: Tensor, neighbours: int = RELIEF_NEIGHBOURS) -> Tensor:

@@ -5,12 +5,18 @@ Three indexes, all exact:
 - :class:`DenseIndex` keeps float32 rows and ranks them by squared Euclidean or
   cosine distance: one matrix product and one top-k per chunk of rows.
 - :class:`SmallBinaryIndex` keeps the 0/1 rows of a small memory unpacked, as the
-  columns of a (F, N) float32 matrix, for small batches: one contiguous product
-  and one top-k per chunk (a product with a transposed (N, F) matrix costs twice
-  as much at the sizes of an environment step). Its distances are integers below
-  2^24, exact in float32 whatever the order of the product's sums, so they are
-  the other two's; fed to the same top-k in the same chunks as DenseIndex's, they
-  break ties as DenseIndex does over the same rows.
+  columns of a (F, N) matrix, for the batches of environment steps: one
+  contiguous product and one top-k per chunk (a product with a transposed (N, F)
+  matrix costs twice as much at these sizes). Batches of a few views multiply
+  float32 columns; from INT8_BATCH views on, int8 columns holding -2 x are
+  multiplied in int32 (``torch._int_mm``: seven times float32's speed for 256
+  views of 539 features, where the CPU has int8 units; without it, float32).
+  Where the encoder fixes the number of ones of a view (MiniGrid's one-hot
+  cells: 49), it is added in with the rows' own counts rather than counted
+  for each query. Its distances are integers below 2^24, exact in float32
+  whatever the order of the product's sums, so they are the other two's; fed to
+  the same top-k in the same chunks as DenseIndex's, they break ties as
+  DenseIndex does over the same rows.
 - :class:`BinaryIndex` keeps 0/1 rows bit-packed (one bit per feature: 1/32 of
   float32) and ranks them by Hamming distance, which for 0/1 vectors equals the
   squared Euclidean distance. Each chunk of rows is unpacked through a 256-entry
@@ -28,6 +34,7 @@ chunk order across chunks).
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 
 import torch
@@ -37,6 +44,8 @@ from fir_memory.backend import append_rows
 
 CHUNK = 4096
 """Stored rows per block of the search."""
+INT8_BATCH = 32
+"""Batches of at least this many queries search a SmallBinaryIndex through its int8 columns."""
 
 _BF16_EXACT = 256
 _LUT = torch.tensor(
@@ -68,6 +77,8 @@ def _nearest_in_blocks(distance: Callable[[int, int], Tensor], rows: int, k: int
     Returns:
         Distances and row indices, both (B, min(k, rows)): one top-k per block, then a merge.
     """
+    if rows <= CHUNK:
+        return torch.topk(distance(0, rows), min(k, rows), largest=False)
     best = []
     for start in range(0, rows, CHUNK):
         block = distance(start, min(start + CHUNK, rows))
@@ -138,15 +149,28 @@ class DenseIndex:
 
 
 class SmallBinaryIndex:
-    """0/1 rows as the columns of a float32 (F, N) matrix, ranked by squared Euclidean distance.
+    """0/1 rows as the columns of a (F, N) matrix, ranked by squared Euclidean distance.
 
     Args:
-        rows: the stored 0/1 rows (N, F), float32.
+        rows: the stored 0/1 rows (N, F), float32 (or the memory's float dtype).
+        query_ones: the number of ones of every query, where the encoder fixes it (a
+            one-hot per cell); the search then adds it in with the rows' own counts
+            instead of counting each query's. None counts them.
     """
 
-    def __init__(self, rows: Tensor) -> None:
+    def __init__(self, rows: Tensor, query_ones: int | None = None) -> None:
+        self.query_ones = query_ones
         self.columns = rows.T.contiguous()
-        self.ones = rows.sum(dim=1)
+        self.offsets = self._offsets(rows)
+        self.int8_columns: Tensor | None = None
+        if _int8_product_works(rows.device):
+            self.int8_columns = self.columns.mul(-2).to(torch.int8)
+            self.int_offsets = self.offsets.to(torch.int32)
+
+    def _offsets(self, rows: Tensor) -> Tensor:
+        """|x| of each row (N,), plus |q| where every query has ``query_ones`` ones."""
+        ones = rows.sum(dim=1)
+        return ones if self.query_ones is None else ones.add_(self.query_ones)
 
     def __len__(self) -> int:
         return self.columns.shape[1]
@@ -154,19 +178,51 @@ class SmallBinaryIndex:
     def extend(self, rows: Tensor) -> None:
         """Add stored rows (K, F) at the end in amortised O(len(rows))."""
         append_rows(self, "columns", rows.T, dim=1)
-        append_rows(self, "ones", rows.sum(dim=1))
+        offsets = self._offsets(rows)
+        append_rows(self, "offsets", offsets)
+        if self.int8_columns is not None:
+            append_rows(self, "int8_columns", rows.T.mul(-2).to(torch.int8), dim=1)
+            append_rows(self, "int_offsets", offsets.to(torch.int32))
 
     def search(self, queries: Tensor, k: int) -> tuple[Tensor, Tensor]:
         """Distances and indices (B, k) of the k nearest rows of each 0/1 query (B, F), nearest first."""
         # |q - x|^2 = |q| + |x| - 2 q.x for 0/1 vectors, every term an exact integer; ranked in
         # the blocks DenseIndex ranks in, so that ties fall alike.
-        query_ones = queries.sum(dim=1, keepdim=True)
+        if self.int8_columns is not None and len(queries) >= INT8_BATCH:
+            return self._search_int8(queries, k)
+        query_ones = None if self.query_ones is not None else queries.sum(dim=1, keepdim=True)
 
         def distance(start: int, end: int) -> Tensor:
-            products = torch.addmm(self.ones[start:end], queries, self.columns[:, start:end], alpha=-2.0)
-            return products.add_(query_ones)
+            products = torch.addmm(self.offsets[start:end], queries, self.columns[:, start:end], alpha=-2.0)
+            return products if query_ones is None else products.add_(query_ones)
 
         return _nearest_in_blocks(distance, len(self), k)
+
+    def _search_int8(self, queries: Tensor, k: int) -> tuple[Tensor, Tensor]:
+        # Without a fixed |q|, ranked by |x| - 2 q.x, each query's distances less its own |q|:
+        # the same comparisons between exact integers, so the same top-k, ties included.
+        assert self.int8_columns is not None
+        query_bits = queries.to(torch.int8)
+
+        def distance(start: int, end: int) -> Tensor:
+            products = torch._int_mm(query_bits, self.int8_columns[:, start:end])
+            return products.add_(self.int_offsets[start:end])
+
+        values, index = _nearest_in_blocks(distance, len(self), k)
+        distances = values.to(queries.dtype)
+        if self.query_ones is None:
+            distances.add_(queries.sum(dim=1, keepdim=True))
+        return distances, index
+
+
+@functools.cache
+def _int8_product_works(device: torch.device) -> bool:
+    """Whether ``torch._int_mm`` (int8 x int8 -> int32) runs on ``device``: it is not in every build."""
+    try:
+        ones = torch.ones(1, 8, dtype=torch.int8, device=device)
+        return int(torch._int_mm(ones, ones.T.contiguous())[0, 0]) == 8
+    except (AttributeError, RuntimeError, NotImplementedError):
+        return False
 
 
 class BinaryIndex:

@@ -144,20 +144,43 @@ def test_binary_search_equals_brute_force_also_across_chunks_and_uneven_rows(row
 
 
 @pytest.mark.parametrize("rows", [100, 4096 + 37])
-def test_the_small_index_ranks_ties_as_the_dense_index_does_also_after_an_extend(rows):
+@pytest.mark.parametrize("batch", [16, 40])  # below and from INT8_BATCH on: float32 and int8 products
+@pytest.mark.parametrize("fixed_ones", [False, True])
+def test_the_small_index_ranks_ties_as_the_dense_index_does_also_after_an_extend(rows, batch, fixed_ones):
     # Few features and few ones: most distances tie, so the neighbours chosen at the k-th
-    # distance, and their order, show whether the two searches break ties alike.
-    from fir_memory_knn.search import DenseIndex, SmallBinaryIndex
+    # distance, and their order, show whether the searches break ties alike.
+    from fir_memory_knn.search import INT8_BATCH, DenseIndex, SmallBinaryIndex
 
-    generator = torch.Generator().manual_seed(rows)
+    assert 16 < INT8_BATCH <= 40
+    generator = torch.Generator().manual_seed(rows + batch)
     stored = (torch.rand(rows, 12, generator=generator) < 0.2).float()
-    queries = (torch.rand(16, 12, generator=generator) < 0.2).float()
+    if fixed_ones:  # a one-hot in each of 3 blocks of 4 features, as an encoder of cells gives
+        hot = torch.randint(0, 4, (batch, 3), generator=generator) + torch.tensor([0, 4, 8])
+        queries = torch.zeros(batch, 12).scatter_(1, hot, 1.0)
+    else:
+        queries = (torch.rand(batch, 12, generator=generator) < 0.2).float()
+    query_ones = 3 if fixed_ones else None
     expected = DenseIndex(stored).search(queries, 7)
-    small = SmallBinaryIndex(stored[:50])
+    small = SmallBinaryIndex(stored[:50], query_ones)
     small.extend(stored[50:])
-    for index in (SmallBinaryIndex(stored), small):
+    for index in (SmallBinaryIndex(stored, query_ones), small):
         distance, order = index.search(queries, 7)
         assert torch.equal(distance, expected[0]) and torch.equal(order, expected[1])
+
+
+def test_the_small_index_searches_as_well_without_int8_products(monkeypatch):
+    # Where torch has no int8 product (a build or a device without it), the float32 one serves.
+    from fir_memory_knn import search
+
+    generator = torch.Generator().manual_seed(3)
+    stored = (torch.rand(300, 12, generator=generator) < 0.2).float()
+    queries = (torch.rand(64, 12, generator=generator) < 0.2).float()
+    with_int8 = search.SmallBinaryIndex(stored)
+    monkeypatch.setattr(search, "_int8_product_works", lambda device: False)
+    without = search.SmallBinaryIndex(stored)
+    assert without.int8_columns is None
+    for got, want in zip(without.search(queries, 5), with_int8.search(queries, 5), strict=True):
+        assert torch.equal(got, want)
 
 
 def test_binary_index_refuses_what_it_cannot_hold_exactly():
