@@ -210,3 +210,19 @@ def test_write_replaces_the_stored_examples(phobia):
     memory.write(data)
     assert len(memory.values) == len(data)
     assert memory.accuracy(heldout) >= small and memory.accuracy(heldout) >= 0.95
+
+
+@pytest.mark.parametrize("batch", [8, 64])  # the float32 and the int8 product
+def test_binary_fear_is_the_inverse_distance_vote_of_the_neighbours(phobia, batch):
+    data, heldout = phobia
+    memory = fir_memory.create("knn", k=5, delta=0.25)
+    memory.fit(data, heldout=heldout)
+    views = heldout.obs[:batch]
+    distance, index = memory.kneighbors(views)
+    encoded = memory.encoder.encode(memory.encoder.batch(views)[0]).numpy()
+    stored = memory.encoder.encode(memory.encoder.batch(data.obs)[0]).numpy()
+    brute = ((encoded[:, None, :] - stored[index]) ** 2).sum(-1)
+    assert np.array_equal(distance, brute)  # exact distances, the query's ones counted in
+    weights = 1.0 / (brute + 0.25)
+    expected = (weights * data.labels[index]).sum(1) / weights.sum(1)
+    assert np.allclose(memory.fear(views), expected, atol=1e-6)
