@@ -229,9 +229,10 @@ class KNNMemory(FearMemory[KNNConfig]):
         else:
             weights = distance.div_(-self.config.bandwidth).exp_()
         total = weights.sum(dim=1)
-        if kernel != "inverse" or not self.binary:  # weights that may all be 0 (far or underflowing)
+        if kernel != "inverse" or not self.binary:
+            # Weights that may all be 0 (far or underflowing). Binary distances are at most F,
+            # so inverse weights there are at least 1 / (F + delta).
             total = total.clamp_min_(1e-30)
-        # (Binary distances are at most F: inverse weights of at least 1 / (F + delta).)
         return (weights * votes).sum(dim=1) / total
 
 
