@@ -164,8 +164,7 @@ class SmallBinaryIndex:
         self.offsets = self._offsets(rows)
         self.int8_columns: Tensor | None = None
         if _int8_product_works(rows.device):
-            self.int8_columns = self.columns.mul(-2).to(torch.int8)
-            self.int_offsets = self.offsets.to(torch.int32)
+            self.int8_columns, self.int_offsets = _as_int8(self.columns, self.offsets)
 
     def _offsets(self, rows: Tensor) -> Tensor:
         """|x| of each row (N,), plus |q| where every query has ``query_ones`` ones."""
@@ -181,8 +180,9 @@ class SmallBinaryIndex:
         offsets = self._offsets(rows)
         append_rows(self, "offsets", offsets)
         if self.int8_columns is not None:
-            append_rows(self, "int8_columns", rows.T.mul(-2).to(torch.int8), dim=1)
-            append_rows(self, "int_offsets", offsets.to(torch.int32))
+            columns, int_offsets = _as_int8(rows.T, offsets)
+            append_rows(self, "int8_columns", columns, dim=1)
+            append_rows(self, "int_offsets", int_offsets)
 
     def search(self, queries: Tensor, k: int) -> tuple[Tensor, Tensor]:
         """Distances and indices (B, k) of the k nearest rows of each 0/1 query (B, F), nearest first."""
@@ -190,11 +190,11 @@ class SmallBinaryIndex:
         # the blocks DenseIndex ranks in, so that ties fall alike.
         if self.int8_columns is not None and len(queries) >= INT8_BATCH:
             return self._search_int8(queries, k)
-        query_ones = None if self.query_ones is not None else queries.sum(dim=1, keepdim=True)
+        counted = None if self.query_ones is not None else queries.sum(dim=1, keepdim=True)
 
         def distance(start: int, end: int) -> Tensor:
             products = torch.addmm(self.offsets[start:end], queries, self.columns[:, start:end], alpha=-2.0)
-            return products if query_ones is None else products.add_(query_ones)
+            return products if counted is None else products.add_(counted)
 
         return _nearest_in_blocks(distance, len(self), k)
 
@@ -213,6 +213,11 @@ class SmallBinaryIndex:
         if self.query_ones is None:
             distances.add_(queries.sum(dim=1, keepdim=True))
         return distances, index
+
+
+def _as_int8(columns: Tensor, offsets: Tensor) -> tuple[Tensor, Tensor]:
+    """The int8 copy of 0/1 columns (-2 x, so that the product gives -2 q.x) and int32 offsets."""
+    return columns.mul(-2).to(torch.int8), offsets.to(torch.int32)
 
 
 @functools.cache
