@@ -14,6 +14,9 @@ DATA = Path(__file__).parent / "data" / "checkpoints-v2"
 EXPECTED = json.loads((DATA / "fear.json").read_text())["fear"]
 BACKENDS = {"knn": "knn", "knn-vector": "knn", "knn-vector-raw": "knn", "hopfield": "hopfield"}
 BACKENDS |= {"nam": "nam", "ntm": "ntm", "oracle": "oracle"}
+TOLERANCE = {"ntm": 5e-7}
+"""Fear that may differ from the recorded one by float32 rounding: the NTM reads through numpy
+on the CPU now, the recorded fear came from torch (see the plugin's CHANGELOG)."""
 
 
 @pytest.fixture(scope="module")
@@ -27,7 +30,8 @@ def test_an_old_checkpoint_loads_and_gives_the_same_fear(name, probes):
     memory = fir_memory.load(DATA / f"{name}.safetensors")
     assert memory.name == BACKENDS[name] and memory.fitted
     obs = probes["vector" if "vector" in name else "minigrid"]
-    np.testing.assert_array_equal(memory.fear(obs), np.asarray(EXPECTED[name], dtype=np.float32))
+    expected = np.asarray(EXPECTED[name], dtype=np.float32)
+    np.testing.assert_allclose(memory.fear(obs), expected, rtol=0, atol=TOLERANCE.get(name, 0))
 
 
 def test_an_old_raw_vector_checkpoint_says_so_in_its_config():

@@ -54,6 +54,7 @@ from fir_memory.backend import (
     require,
 )
 from fir_memory_ntm import addressing
+from fir_memory_ntm.array_reading import ArrayReader
 
 
 @dataclass
@@ -324,6 +325,18 @@ class NTMMemory(EpisodicMemory[NTMConfig]):
         return keys, torch.cat([self.head_read(values), 2.0 * values[:, -1:] - 1.0], dim=1)
 
     def score(self, features: Tensor) -> Tensor:
+        # On the CPU, when no gradient is wanted, through numpy views of the same tensors (see
+        # array_reading): at an environment step's sizes torch's per-operation cost is most of the read's.
+        if features.is_cpu and not torch.is_grad_enabled():
+            buffers = self._buffers
+            reader = self.__dict__.get("_array_reader")
+            if reader is None or not reader.reads_from(buffers["slot_keys"], buffers["slot_readout"]):
+                reader = self.__dict__["_array_reader"] = ArrayReader.of(self)
+            return torch.from_numpy(reader.fear(features.numpy()))
+        return self.score_tensors(features)
+
+    def score_tensors(self, features: Tensor) -> Tensor:
+        """Fear (B,) of encoded observations through torch: :meth:`score` off the CPU."""
         # read_fear with the readout precomputed. The strength is beta = max_strength * sigmoid(z),
         # so beta * cos(k, M_i) = (sigmoid(z) / |k|) * (k . slot_keys_i).
         out = self.query_head(self.controller_state(features))

@@ -11,6 +11,7 @@ from fir_memory import ConfigError
 from fir_memory.phobia import PhobiaDataset
 from fir_memory.testing import check_backend
 from fir_memory_ntm import MemoryState, NTMConfig, NTMMemory, addressing
+from fir_memory_ntm.array_reading import ArrayReader
 
 
 @pytest.mark.parametrize(
@@ -106,17 +107,84 @@ def test_reading_leaves_the_memory_alone(fitted, phobia):
         assert torch.equal(value, before[name]), name
 
 
-def test_fear_is_one_controller_pass_for_the_batch(fitted, phobia):
+def test_fear_is_one_read_for_the_batch(fitted, phobia, monkeypatch):
+    memory, _ = fitted
+    _, heldout = phobia
+    calls = []
+    read = ArrayReader.fear
+    monkeypatch.setattr(ArrayReader, "fear", lambda self, x: calls.append(x.shape) or read(self, x))
+    memory.fear_cache.clear()  # views scored by earlier tests would be looked up
+    batch = memory.fear(heldout.obs[:8])
+    assert calls == [(8, memory.encoder.feature_dim)] and batch.shape == (8,)
+
+
+def test_torch_read_is_one_controller_pass_for_the_batch(fitted, phobia):
     memory, _ = fitted
     _, heldout = phobia
     calls = []
     handle = memory.controller.register_forward_hook(lambda module, args, out: calls.append(out.shape))
-    memory.fear_cache.clear()  # views scored by earlier tests would be looked up
+    features = memory.encoder.encode(memory.encoder.batch(heldout.obs[:8])[0])
     try:
-        batch = memory.fear(heldout.obs[:8])
+        with torch.no_grad():
+            batch = memory.score_tensors(features)
     finally:
         handle.remove()
     assert calls == [torch.Size([8, memory.config.hidden])] and batch.shape == (8,)
+
+
+@pytest.mark.parametrize(
+    "config",
+    [{}, {"activation": "tanh"}, {"head": "free"}, {"slots": 16}],
+    ids=["default", "tanh", "free-head", "capped-slots"],
+)
+def test_numpy_read_equals_the_torch_read(config, phobia):
+    # The CPU reads through numpy, other devices through torch: the same fear to float32
+    # rounding, on held-out views that neither fit saw.
+    train, heldout = phobia
+    memory = fir_memory.create("ntm", episodes=20, **config)
+    memory.fit(train, seed=0, heldout=heldout)
+    features = memory.encoder.encode(memory.encoder.batch(heldout.obs)[0])
+    with torch.no_grad():
+        expected = memory.score_tensors(features)
+        fear = memory.score(features)
+    assert fear.dtype == torch.float32 and fear.shape == (len(heldout),)
+    torch.testing.assert_close(fear, expected, rtol=1e-5, atol=1e-6)
+    assert np.array_equal(fear.numpy() > 0.5, expected.numpy() > 0.5)
+
+
+def test_a_read_with_gradients_goes_through_torch(fitted, phobia):
+    memory, _ = fitted
+    _, heldout = phobia
+    features = memory.encoder.encode(memory.encoder.batch(heldout.obs[:8])[0])
+    fear = memory.score(features)
+    fear.sum().backward()
+    assert memory.controller.weight.grad is not None and memory.controller.weight.grad.abs().sum() > 0
+    memory.zero_grad(set_to_none=True)
+
+
+def test_numpy_read_follows_appends_casts_and_refits(phobia):
+    train, heldout = phobia
+    memory = fir_memory.create("ntm", episodes=20)
+    memory.fit(train, seed=0, heldout=heldout)
+    obs = heldout.obs[:32]
+
+    def both() -> tuple[np.ndarray, np.ndarray]:
+        features = memory.encoder.encode(memory.encoder.batch(obs)[0]).to(memory.dtype)
+        with torch.no_grad():
+            return memory.fear_of(obs), memory.score_tensors(features).float().numpy()
+
+    before, _ = both()
+    memory.append(heldout.obs[-40:], heldout.labels[-40:])  # new slots: the read-out buffers grow
+    fear, expected = both()
+    np.testing.assert_allclose(fear, expected, rtol=1e-5, atol=1e-6)
+    assert not np.allclose(fear, before)  # the appended examples are read
+    memory.double()
+    fear, expected = both()
+    np.testing.assert_allclose(fear, expected, rtol=1e-6, atol=1e-7)
+    memory.float()
+    memory.fit(train, seed=1, heldout=heldout)  # new layers
+    fear, expected = both()
+    np.testing.assert_allclose(fear, expected, rtol=1e-5, atol=1e-6)
 
 
 def test_gated_fear_takes_its_side_from_the_label_memory(fitted, phobia):
