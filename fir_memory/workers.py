@@ -1,6 +1,7 @@
-"""One torch thread per worker process, for vector envs that score fear in each worker.
+"""One torch and one BLAS thread per worker process, for vector envs that score fear in each worker.
 
-torch starts as many intra-op threads as the machine has cores, in every process.
+torch starts as many intra-op threads as the machine has cores, in every process,
+and so does numpy's BLAS (which the NTM memory reads through on the CPU).
 A ``SubprocVecEnv`` or ``AsyncVectorEnv`` whose sub-environments carry a fear
 wrapper (a per-env :class:`~fir_memory.reward.FearReward`) scores fear in each
 worker, so 8 workers on an 8-core machine run 64 threads that fight over the
@@ -24,13 +25,16 @@ from functools import partial
 from typing import TypeVar
 
 import torch
+from threadpoolctl import threadpool_limits
 
 EnvT = TypeVar("EnvT")
 
 
 def use_one_thread() -> None:
-    """Set torch to one intra-op thread in this process (and one inter-op thread where still allowed)."""
+    """Set torch to one intra-op thread in this process (and one inter-op thread where still
+    allowed), and the BLAS libraries loaded in it (numpy's) to one thread."""
     torch.set_num_threads(1)
+    threadpool_limits(1, user_api="blas")
     try:
         torch.set_num_interop_threads(1)
     except RuntimeError:  # only allowed before any inter-op work has started
@@ -43,7 +47,7 @@ def _make_single_threaded(make_env: Callable[[], EnvT]) -> EnvT:
 
 
 def single_threaded(make_env: Callable[[], EnvT]) -> Callable[[], EnvT]:
-    """An env factory that first sets torch to one thread in the process that calls it.
+    """An env factory that first sets torch and BLAS to one thread in the process that calls it.
 
     Picklable whenever ``make_env`` is (a module-level function or a ``functools.partial``
     of one), so it works with every start method of ``SubprocVecEnv`` and

@@ -1,4 +1,4 @@
-"""Worker processes: one torch thread each, and py.typed / typing for the package."""
+"""Worker processes: one torch and one BLAS thread each, and py.typed / typing for the package."""
 
 import importlib.resources
 import pickle
@@ -14,13 +14,17 @@ from fir_memory.workers import single_threaded
 
 
 class ThreadReport(gym.Wrapper):
-    """Puts the torch thread count of the process it runs in into every info."""
+    """Puts the torch and the BLAS thread counts of the process it runs in into every info."""
 
     def reset(self, **kwargs):
         import torch
+        from threadpoolctl import threadpool_info
 
         obs, info = self.env.reset(**kwargs)
         info["threads"] = torch.get_num_threads()
+        info["blas_threads"] = max(
+            pool["num_threads"] for pool in threadpool_info() if pool["user_api"] == "blas"
+        )
         return obs, info
 
 
@@ -35,6 +39,7 @@ def test_single_threaded_factories_pickle_and_set_one_thread_in_the_worker():
     try:
         _, info = envs.reset(seed=0)
         np.testing.assert_array_equal(info["threads"], [1, 1])
+        np.testing.assert_array_equal(info["blas_threads"], [1, 1])
     finally:
         envs.close()
 

@@ -14,6 +14,7 @@ import numpy as np
 import torch
 from sb3_contrib import MaskablePPO
 from stable_baselines3 import PPO
+from threadpoolctl import threadpool_limits
 
 from fir_eval.envs import make_training_venv
 from fir_eval.evaluate import EVAL_SEED, evaluate
@@ -96,7 +97,9 @@ def run_cell(cell: Cell) -> CellResult:
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     try:
-        return _run(cell, start)
+        # numpy's BLAS on one thread too: its sums, like torch's, then do not depend on the cores.
+        with threadpool_limits(1, user_api="blas"):
+            return _run(cell, start)
     finally:
         torch.set_num_threads(threads)
 
