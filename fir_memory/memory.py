@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import copy
 import itertools
+import math
 import os
 import time
 from abc import ABC, abstractmethod
@@ -527,7 +528,7 @@ class FearMemory(nn.Module, ABC, Generic[ConfigT]):
             wanted = "a batch (B, ...)" if batch else "one observation without the batch axis"
             got = "one observation" if single else f"a batch of {len(tensor)}"
             raise ObservationError(f"fear(batch={batch}) expects {wanted}, got {got}")
-        values = self._score_chunks(tensor)
+        values = self._score_batch(tensor) if len(tensor) <= _EVAL_CHUNK else self._score_chunks(tensor)
         return float(values[0]) if single else values
 
     def fear_of(self, obs: Any) -> np.ndarray:
@@ -600,22 +601,23 @@ class FearMemory(nn.Module, ABC, Generic[ConfigT]):
             return np.zeros(batch.shape[0], dtype=np.float32)
         with torch.inference_mode():
             features = self.encoder.encode(batch)
-            device, dtype = self.device, self.dtype
-            if device.type != "cpu" or features.dtype != dtype:
-                features = features.to(device=device, dtype=dtype)
+            if features.dtype is not self.dtype or self.device.type != "cpu":
+                features = features.to(device=self.device, dtype=self.dtype)
             values = self.score(features)
         if values.shape != batch.shape[:1]:
             raise BackendError(
                 f"{type(self).__name__}.score returned shape {tuple(values.shape)} "
                 f"for a batch of {batch.shape[0]}"
             )
-        if values.dtype != torch.float32 or values.device.type != "cpu":
+        if values.dtype is not torch.float32 or not values.is_cpu:
             values = values.to(dtype=torch.float32, device="cpu")
-        fear = values.numpy()
-        if np.isnan(fear).any():
+        # A clip to [0, 1] at a third of np.clip's call cost. NaN passes through both, and
+        # the sum of values in [0, 1] is NaN only through one: one call checks them all.
+        fear = np.maximum(values.numpy(), 0.0)
+        np.minimum(fear, 1.0, out=fear)
+        if math.isnan(fear.sum()):
             raise BackendError(f"{type(self).__name__}.score returned NaN fear")
-        clipped = np.maximum(fear, 0.0)  # a clip to [0, 1], at a third of np.clip's call cost
-        return np.minimum(clipped, 1.0, out=clipped)
+        return fear
 
     def _holds_nothing(self) -> bool:
         """Whether this is a memory of examples that holds none (its fear is then 0.0)."""

@@ -10,6 +10,7 @@ from __future__ import annotations
 import ast
 import builtins
 import inspect
+import math
 from pathlib import Path
 
 import gymnasium as gym
@@ -135,6 +136,30 @@ def test_a_backend_that_scores_the_wrong_shape_raises_a_backend_error(constant_m
     with pytest.raises(errors.BackendError, match="returned shape") as caught:
         memory.fear(np.zeros((3, 7, 7, 3), np.uint8))
     assert isinstance(caught.value, RuntimeError)
+
+
+@pytest.mark.parametrize("where", [0, 2, 4095])
+def test_a_backend_that_scores_nan_raises_a_backend_error(constant_memory, where):
+    memory = constant_memory(0.5)
+    memory.fear_cache.capacity = 0
+
+    def score(features):
+        values = torch.full((len(features),), 0.5)
+        values[where % len(features)] = math.nan
+        return values
+
+    memory.score = score
+    with pytest.raises(errors.BackendError, match="NaN fear"):
+        memory.fear(np.zeros((3 if where < 3 else 4096, 7, 7, 3), np.uint8))
+
+
+def test_infinite_and_out_of_range_scores_are_clipped_not_taken_for_nan(constant_memory):
+    memory = constant_memory(0.5)
+    memory.fear_cache.capacity = 0
+    memory.score = lambda features: torch.tensor([math.inf, -math.inf, 2.0, -1.0, 0.25, 3e38])
+    np.testing.assert_array_equal(
+        memory.fear(np.zeros((6, 7, 7, 3), np.uint8)), np.array([1, 0, 1, 0, 0.25, 1], np.float32)
+    )
 
 
 def test_the_harness_store_errors_are_library_errors_too(tmp_path):

@@ -271,15 +271,21 @@ class HopfieldMemory(EpisodicMemory[HopfieldConfig]):
         # operations as it takes: this runs on every environment step.
         if self._bias_stale:
             self.sync()
+        # The module's tensors read from its dicts: nn.Module's attribute lookup costs more
+        # than some of the products at an environment step's sizes.
+        buffers = self._buffers
+        keys_t, bias, avoid = buffers["keys_t"], buffers["bias"], buffers["avoid"]
         query = features
-        if self.query_projection is not None:
-            projection = self.query_projection
-            query = nn.functional.linear(query, projection.weight, projection.bias)
-        if self.config.normalize:  # normalise the (B, D) queries, not the (B, N) logits
+        projection = self._modules.get("query_projection")
+        if projection is not None:
+            weights = projection._parameters
+            query = nn.functional.linear(query, weights["weight"], weights.get("bias"))
+        config = self.config
+        if config.normalize:  # normalise the (B, D) queries, not the (B, N) logits
             query = query / torch.linalg.vector_norm(query, dim=1, keepdim=True).clamp_min_(_NORM_EPS)
-        if self.config.update_steps:
+        if config.update_steps:
             inverse_beta = 1.0 / float(self._beta())
-            for _ in range(self.config.update_steps):
-                association = torch.softmax(torch.addmm(self.bias, query, self.keys_t), dim=1)
-                query = (association @ self.keys_t.T).mul_(inverse_beta)
-        return torch.softmax(torch.addmm(self.bias, query, self.keys_t), dim=1) @ self.avoid
+            for _ in range(config.update_steps):
+                association = torch.softmax(torch.addmm(bias, query, keys_t), dim=1)
+                query = (association @ keys_t.T).mul_(inverse_beta)
+        return torch.softmax(torch.addmm(bias, query, keys_t), dim=1) @ avoid

@@ -115,7 +115,8 @@ class KNNMemory(FearMemory[KNNConfig]):
         return bool(getattr(self.encoder, "standardize", False)) and not self.binary
 
     def _weigh(self, features: Tensor) -> Tensor:
-        return features * self.feature_scale if self.feature_scale.numel() else features
+        scale = self._buffers["feature_scale"]
+        return features * scale if scale.numel() else features
 
     def write_features(self, examples: Examples) -> None:
         examples = Examples(self._weigh(examples.features), examples.labels)
@@ -154,7 +155,7 @@ class KNNMemory(FearMemory[KNNConfig]):
         self._index = (self._stamp(), index, copy)
 
     def stored_count(self) -> int:
-        return self.values.shape[0]
+        return self._buffers["values"].shape[0]
 
     def _apply(self, fn: Any, *args: Any, **kwargs: Any) -> KNNMemory:
         self._index = None  # built for the tensors as they were (device, dtype): rebuilt on the next search
@@ -204,8 +205,10 @@ class KNNMemory(FearMemory[KNNConfig]):
         # Which rows an index was built for. Writes and loads replace the stored tensors
         # (a new address: the cached index keeps the old ones alive); appends keep the
         # address of a storage with room to spare but change the number of rows, and never
-        # touch rows already stored. So address and length identify the rows.
-        return (self.packed.data_ptr(), self.keys.data_ptr(), self.values.shape[0])
+        # touch rows already stored. So address and length identify the rows. (Read from the
+        # buffers' dict: nn.Module's attribute lookup costs more than that at every step.)
+        buffers = self._buffers
+        return (buffers["packed"].data_ptr(), buffers["keys"].data_ptr(), buffers["values"].shape[0])
 
     def neighbours(self, features: Tensor, k: int | None = None) -> tuple[Tensor, Tensor]:
         """Distances and indices (B, k) of the k nearest stored examples of encoded features (B, F)."""
@@ -220,7 +223,7 @@ class KNNMemory(FearMemory[KNNConfig]):
 
     def score(self, features: Tensor) -> Tensor:
         distance, index = self.neighbours(self._weigh(features))
-        votes = self.values.take(index)  # values[index], in a third of the time at a step's sizes
+        votes = self._buffers["values"].take(index)  # values[index], in a third of the time at a step's sizes
         kernel = self.config.kernel
         if kernel == "uniform":
             return votes.mean(dim=1)

@@ -7,13 +7,20 @@ microseconds of dispatch whatever its size, numpy's a fraction of that, so on th
 the memory reads through the numpy views of its own tensors that :class:`ArrayReader`
 holds. It is the arithmetic of :meth:`fir_memory_ntm.memory.NTMMemory.score` in
 another library: the two agree to float32 rounding, not bit for bit (tested).
+
+The read runs numpy's BLAS on one thread (for the read only, restoring the count after):
+with more, OpenBLAS splits products of 16 views or more across threads, which rounds
+them differently (the fear would depend on the machine's cores), and its threads then
+wait spinning for the next product while torch's want the same cores.
 """
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, NamedTuple
+import functools
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
+from threadpoolctl import ThreadpoolController
 from torch import Tensor
 
 from fir_memory_ntm import addressing
@@ -81,7 +88,20 @@ class ArrayReader(NamedTuple):
         return self.sources[0] is slot_keys and self.sources[1] is slot_readout
 
     def fear(self, features: np.ndarray) -> np.ndarray:
-        """Fear (B,) of encoded observations (B, F), in their dtype."""
+        """Fear (B,) of encoded observations (B, F), in their dtype, on one BLAS thread."""
+        libraries = _blas_libraries()
+        threads = [library.get_num_threads() for library in libraries]
+        for library, count in zip(libraries, threads, strict=True):
+            if count != 1:
+                library.set_num_threads(1)
+        try:
+            return self._read(features)
+        finally:
+            for library, count in zip(libraries, threads, strict=True):
+                if count != 1:
+                    library.set_num_threads(count)
+
+    def _read(self, features: np.ndarray) -> np.ndarray:
         hidden = features @ self.controller
         hidden += self.controller_bias
         self._activate(hidden)
@@ -108,6 +128,12 @@ class ArrayReader(NamedTuple):
             np.tanh(values, out=values)
         else:
             np.maximum(values, 0.0, out=values)
+
+
+@functools.cache
+def _blas_libraries() -> list[Any]:
+    """The BLAS libraries loaded (numpy's), as threadpoolctl controls them: found once."""
+    return [library for library in ThreadpoolController().lib_controllers if library.user_api == "blas"]
 
 
 def _sigmoid(values: np.ndarray) -> np.ndarray:

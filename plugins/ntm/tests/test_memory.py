@@ -152,6 +152,25 @@ def test_numpy_read_equals_the_torch_read(config, phobia):
     assert np.array_equal(fear.numpy() > 0.5, expected.numpy() > 0.5)
 
 
+def test_the_numpy_read_runs_on_one_blas_thread_and_restores_the_count(fitted, phobia, monkeypatch):
+    from threadpoolctl import threadpool_info, threadpool_limits
+
+    memory, _ = fitted
+    _, heldout = phobia
+    seen = []
+    read = ArrayReader._read
+
+    def spy(self, features):
+        seen.append({pool["num_threads"] for pool in threadpool_info() if pool["user_api"] == "blas"})
+        return read(self, features)
+
+    monkeypatch.setattr(ArrayReader, "_read", spy)
+    with threadpool_limits(2, user_api="blas"):
+        memory.fear_of(heldout.obs)
+        after = {pool["num_threads"] for pool in threadpool_info() if pool["user_api"] == "blas"}
+    assert seen == [{1}] and after == {2}
+
+
 def test_a_read_with_gradients_goes_through_torch(fitted, phobia):
     memory, _ = fitted
     _, heldout = phobia
