@@ -56,6 +56,11 @@ from fir_memory.backend import (
 from fir_memory_ntm import addressing
 from fir_memory_ntm.array_reading import ArrayReader
 
+NUMPY_SLOTS = 1024
+"""Memories of at most this many written slots read through numpy on the CPU, larger ones through
+torch: numpy's read runs on one BLAS thread, which wins while per-operation costs dominate and
+loses to torch's threads once the products over the slots do."""
+
 
 @dataclass
 class NTMConfig(EpisodicConfig):
@@ -325,10 +330,10 @@ class NTMMemory(EpisodicMemory[NTMConfig]):
         return keys, torch.cat([self.head_read(values), 2.0 * values[:, -1:] - 1.0], dim=1)
 
     def score(self, features: Tensor) -> Tensor:
-        # On the CPU, when no gradient is wanted, through numpy views of the same tensors (see
-        # array_reading): at an environment step's sizes torch's per-operation cost is most of the read's.
-        if features.is_cpu and not torch.is_grad_enabled():
-            buffers = self._buffers
+        # On the CPU, when no gradient is wanted and the memory is small, through numpy views of
+        # the same tensors (see array_reading): there torch's per-operation cost is most of the read's.
+        buffers = self._buffers
+        if features.is_cpu and not torch.is_grad_enabled() and len(buffers["slot_keys"]) <= NUMPY_SLOTS:
             reader = self.__dict__.get("_array_reader")
             if reader is None or not reader.reads_from(buffers["slot_keys"], buffers["slot_readout"]):
                 reader = self.__dict__["_array_reader"] = ArrayReader.of(self)

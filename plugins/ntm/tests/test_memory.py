@@ -171,6 +171,18 @@ def test_the_numpy_read_runs_on_one_blas_thread_and_restores_the_count(fitted, p
     assert seen == [{1}] and after == {2}
 
 
+def test_a_memory_above_numpy_slots_reads_through_torch(fitted, phobia, monkeypatch):
+    import fir_memory_ntm.memory as ntm_memory
+
+    memory, _ = fitted
+    _, heldout = phobia
+    features = memory.encoder.encode(memory.encoder.batch(heldout.obs)[0])
+    monkeypatch.setattr(ntm_memory, "NUMPY_SLOTS", memory.stored_count() - 1)
+    monkeypatch.setattr(ArrayReader, "fear", lambda self, x: pytest.fail("read through numpy"))
+    with torch.no_grad():
+        assert torch.equal(memory.score(features), memory.score_tensors(features))
+
+
 def test_a_read_with_gradients_goes_through_torch(fitted, phobia):
     memory, _ = fitted
     _, heldout = phobia
