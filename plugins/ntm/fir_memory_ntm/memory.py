@@ -341,7 +341,8 @@ class NTMMemory(EpisodicMemory[NTMConfig]):
         return self.score_tensors(features)
 
     def score_tensors(self, features: Tensor) -> Tensor:
-        """Fear (B,) of encoded observations through torch: :meth:`score` off the CPU."""
+        """Fear (B,) of encoded observations through torch: :meth:`score` off the CPU, for
+        memories above ``NUMPY_SLOTS`` slots and under autograd."""
         # read_fear with the readout precomputed. The strength is beta = max_strength * sigmoid(z),
         # so beta * cos(k, M_i) = (sigmoid(z) / |k|) * (k . slot_keys_i).
         out = self.query_head(self.controller_state(features))
