@@ -4,9 +4,10 @@ A fear call on an environment step reads a handful of observations, and the read
 takes some twenty operations (the controller, the key and its strength, the content
 addressing, the fear head). At those sizes each torch operation costs a few
 microseconds of dispatch whatever its size, numpy's a fraction of that, so on the CPU
-the memory reads through the numpy views of its own tensors that :class:`ArrayReader`
-holds. It is the arithmetic of :meth:`fir_memory_ntm.memory.NTMMemory.score` in
-another library: the two agree to float32 rounding, not bit for bit (tested).
+a memory of up to ``NUMPY_SLOTS`` slots reads through the numpy views of its own
+tensors that :class:`ArrayReader` holds. It is the arithmetic of
+:meth:`fir_memory_ntm.memory.NTMMemory.score_tensors` in another library: the two agree
+to float32 rounding, not bit for bit (tested).
 
 The read runs numpy's BLAS on one thread (for the read only, restoring the count after):
 with more, OpenBLAS splits products of 16 views or more across threads, which rounds
