@@ -528,7 +528,7 @@ class FearMemory(nn.Module, ABC, Generic[ConfigT]):
             wanted = "a batch (B, ...)" if batch else "one observation without the batch axis"
             got = "one observation" if single else f"a batch of {len(tensor)}"
             raise ObservationError(f"fear(batch={batch}) expects {wanted}, got {got}")
-        values = self._score_batch(tensor) if len(tensor) <= _EVAL_CHUNK else self._score_chunks(tensor)
+        values = self._score_chunks(tensor)
         return float(values[0]) if single else values
 
     def fear_of(self, obs: Any) -> np.ndarray:
