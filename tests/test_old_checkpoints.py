@@ -14,9 +14,14 @@ DATA = Path(__file__).parent / "data" / "checkpoints-v2"
 EXPECTED = json.loads((DATA / "fear.json").read_text())["fear"]
 BACKENDS = {"knn": "knn", "knn-vector": "knn", "knn-vector-raw": "knn", "hopfield": "hopfield"}
 BACKENDS |= {"nam": "nam", "ntm": "ntm", "oracle": "oracle"}
-TOLERANCE = {"ntm": 5e-7}
-"""Fear that may differ from the recorded one by float32 rounding: the NTM reads through numpy
-on the CPU now, the recorded fear came from torch (see the plugin's CHANGELOG)."""
+TOLERANCE = {"ntm": 5e-7, "knn": 5e-7}
+"""Fear that may differ from the recorded one by float32 rounding: the NTM reads and the
+binary kNN votes through numpy on the CPU now, the recorded fear came from torch (see the
+plugins' CHANGELOGs)."""
+TIES_RANKED_SINCE = {"knn"}
+"""Memories whose neighbours at an equal distance are ranked otherwise than when the fear was
+recorded (the earlier-stored first now): their fear may differ where the k-th and the next
+neighbour are equally near, and nowhere else."""
 
 
 @pytest.fixture(scope="module")
@@ -31,7 +36,14 @@ def test_an_old_checkpoint_loads_and_gives_the_same_fear(name, probes):
     assert memory.name == BACKENDS[name] and memory.fitted
     obs = probes["vector" if "vector" in name else "minigrid"]
     expected = np.asarray(EXPECTED[name], dtype=np.float32)
-    np.testing.assert_allclose(memory.fear(obs), expected, rtol=0, atol=TOLERANCE.get(name, 0))
+    fear = memory.fear(obs)
+    if name in TIES_RANKED_SINCE:
+        k = memory.config.k
+        distance, _ = memory.kneighbors(obs, k=k + 1)
+        tied = distance[:, k - 1] == distance[:, k]
+        assert 0 < tied.sum() < len(tied)
+        fear, expected = fear[~tied], expected[~tied]
+    np.testing.assert_allclose(fear, expected, rtol=0, atol=TOLERANCE.get(name, 0))
 
 
 def test_an_old_raw_vector_checkpoint_says_so_in_its_config():

@@ -53,7 +53,7 @@ from fir_memory_knn.search import BinaryIndex, DenseIndex, SmallBinaryIndex, unp
 
 SMALL = 8192
 """Bit-packed memories up to this size keep their rows unpacked too, for small batches."""
-SMALL_WORK = 1 << 18
+SMALL_WORK = 1 << 19
 """Batches with queries x stored rows up to this are searched through the unpacked rows."""
 Stamp = tuple[int, int, int]
 """Which stored rows a search index was built for (see ``KNNMemory._stamp``)."""
@@ -222,19 +222,52 @@ class KNNMemory(FearMemory[KNNConfig]):
         return distance.cpu().numpy(), index.cpu().numpy()
 
     def score(self, features: Tensor) -> Tensor:
-        distance, index = self.neighbours(self._weigh(features))
-        votes = self._buffers["values"].take(index)  # values[index], in a third of the time at a step's sizes
+        features = self._weigh(features)
+        index = self.index(features.shape[0])
+        if isinstance(index, DenseIndex) or not features.is_cpu:
+            return self._vote(*index.search(features, self.config.k))
+        # Binary rows on the CPU: in numpy, the weights looked up by the integer distance. At
+        # a step's few views each torch call would cost more than the arithmetic it does.
+        distance, rows = index.search_arrays(features, self.config.k)
+        weights = self._weight_table().take(distance)
+        votes = self._buffers["values"].numpy().take(rows)
+        total = np.add.reduce(weights, 1)  # (ndarray.sum's Python layer costs as much as the sum)
+        if self.config.kernel == "gaussian":  # weights that may all underflow to 0
+            np.maximum(total, 1e-30, out=total)
+        return torch.from_numpy(np.add.reduce(weights * votes, 1) / total)
+
+    def _weight_table(self) -> np.ndarray:
+        """The kernel's weight of each integer distance up to the largest between binary views.
+
+        Element for element the arithmetic of :meth:`_vote`, in the memory's dtype, so the
+        vote is the same whichever way its weights come.
+        """
+        cfg = self.config
+        key = (cfg.kernel, cfg.delta, cfg.bandwidth, self.dtype)
+        cached = self.__dict__.get("_weights")
+        if cached is None or cached[0] != key:
+            distance = torch.arange(2 * self._buffers["packed"].shape[1] * 8 + 1, dtype=self.dtype)
+            cached = (key, self._kernel(distance).numpy())
+            self.__dict__["_weights"] = cached
+        return cached[1]
+
+    def _kernel(self, distance: Tensor) -> Tensor:
+        """The weight of each neighbour by its distance."""
         kernel = self.config.kernel
         if kernel == "uniform":
-            return votes.mean(dim=1)
+            return torch.ones_like(distance)
         if kernel == "inverse":
-            weights = distance.add_(self.config.delta).reciprocal_()
-        else:
-            weights = distance.div_(-self.config.bandwidth).exp_()
+            return distance.add(self.config.delta).reciprocal_()
+        return distance.div(-self.config.bandwidth).exp_()
+
+    def _vote(self, distance: Tensor, index: Tensor) -> Tensor:
+        """The kernel-weighted avoid share of each row's neighbours."""
+        weights = self._kernel(distance)
+        votes = self._buffers["values"].take(index)  # values[index], in a third of the time
         total = weights.sum(dim=1)
-        if kernel != "inverse" or not self.binary:
-            # Weights that may all be 0 (far or underflowing). Binary distances are at most F,
-            # so inverse weights there are at least 1 / (F + delta).
+        if self.config.kernel != "inverse" or not self.binary:
+            # Weights that may all be 0 (far or underflowing). Binary distances are at most 2 F,
+            # so inverse weights there are at least 1 / (2 F + delta).
             total = total.clamp_min_(1e-30)
         return (weights * votes).sum(dim=1) / total
 

@@ -6,17 +6,15 @@ Three indexes, all exact:
   cosine distance: one matrix product and one top-k per chunk of rows.
 - :class:`SmallBinaryIndex` keeps the 0/1 rows of a small memory unpacked, as the
   columns of a (F, N) matrix, for the batches of environment steps: one
-  contiguous product and one top-k per chunk (a product with a transposed (N, F)
-  matrix costs twice as much at these sizes). Batches of a few views multiply
-  float32 columns; from INT8_BATCH views on, int8 columns holding -2 x are
-  multiplied in int32 (``torch._int_mm``: seven times float32's speed for 256
-  views of 539 features, where the CPU has int8 units; without it, float32).
-  Where the encoder fixes the number of ones of a view (MiniGrid's one-hot
-  cells: 49), it is added in with the rows' own counts rather than counted
-  for each query. Its distances are integers below 2^24, exact in float32
-  whatever the order of the product's sums, so they are the other two's; fed to
-  the same top-k in the same chunks as DenseIndex's, they break ties as
-  DenseIndex does over the same rows.
+  contiguous product and one top-k (a product with a transposed (N, F) matrix
+  costs twice as much at these sizes). On the CPU, searches of up to ARRAY_WORK
+  query-row pairs run in numpy (a step of a few views, where torch's few
+  microseconds per operation would be most of the time); larger ones multiply
+  float32 columns in torch, and from INT8_BATCH views on int8 columns holding
+  -2 x in int32 (``torch._int_mm``: seven times float32's speed for 256 views of
+  539 features, where the CPU has int8 units; without it, float32). Where the
+  encoder fixes the number of ones of a view (MiniGrid's one-hot cells: 49), it
+  is added in with the rows' own counts rather than counted for each query.
 - :class:`BinaryIndex` keeps 0/1 rows bit-packed (one bit per feature: 1/32 of
   float32) and ranks them by Hamming distance, which for 0/1 vectors equals the
   squared Euclidean distance. Each chunk of rows is unpacked through a 256-entry
@@ -27,25 +25,39 @@ Three indexes, all exact:
   exist). Rows with more than 256 ones would not be exact in bfloat16 and are
   refused; MiniGrid's one-hot views have 49 (147 with all channels).
 
-Chunks of 4096 rows keep the unpacked block in cache. Ties at the k-th distance
-are broken in a deterministic but unspecified order (torch.topk's within a chunk,
-chunk order across chunks).
+The two binary indexes rank by integer keys ``distance << ROW_BITS | row``: one
+key per stored row, unique, so a top-k over them is the same whatever the
+library, the block sizes or the order of a product's sums. Among rows at the same
+distance the earlier-stored comes first, so the neighbours of a view, ties
+included, do not depend on the batch it came in or on which index served it.
+DenseIndex's float distances are ranked by torch.topk in chunks of CHUNK rows:
+exact ties there (duplicate rows) fall in a deterministic but unspecified order.
 """
 
 from __future__ import annotations
 
 import functools
 from collections.abc import Callable
+from typing import TypeVar
 
+import numpy as np
 import torch
 from torch import Tensor
 
 from fir_memory.backend import append_rows
 
-CHUNK = 4096
+CHUNK_BITS = 12
+CHUNK = 1 << CHUNK_BITS
 """Stored rows per block of the search."""
 INT8_BATCH = 32
 """Batches of at least this many queries search a SmallBinaryIndex through its int8 columns."""
+ROW_BITS = 32
+"""A binary search key holds the row index in its low ROW_BITS bits and the distance above them."""
+ROW_MASK = (1 << ROW_BITS) - 1
+
+ArrayT = TypeVar("ArrayT", Tensor, np.ndarray)
+"""Numpy arrays or torch tensors, alike."""
+_NUMPY_DTYPES = {torch.float16: np.float16, torch.float32: np.float32, torch.float64: np.float64}
 
 _BF16_EXACT = 256
 _LUT = torch.tensor(
@@ -84,15 +96,15 @@ def _nearest_in_blocks(distance: Callable[[int, int], Tensor], rows: int, k: int
         block = distance(start, min(start + CHUNK, rows))
         values, index = torch.topk(block, min(k, block.shape[1]), largest=False)
         best.append((values, index + start if start else index))
-    return _merge(best, min(k, rows), largest=False)
+    return _merge(best, min(k, rows))
 
 
-def _merge(best: list[tuple[Tensor, Tensor]], k: int, largest: bool) -> tuple[Tensor, Tensor]:
+def _merge(best: list[tuple[Tensor, Tensor]], k: int) -> tuple[Tensor, Tensor]:
     if len(best) == 1:
         return best[0]
     values = torch.cat([v for v, _ in best], dim=1)
     index = torch.cat([i for _, i in best], dim=1)
-    values, order = torch.topk(values, k, dim=1, largest=largest)
+    values, order = torch.topk(values, k, dim=1, largest=False)
     return values, torch.gather(index, 1, order)
 
 
@@ -148,7 +160,31 @@ class DenseIndex:
         return torch.addmm(norms, queries, keys.T, alpha=-2.0).add_(query_norms).clamp_min_(0.0)
 
 
-class SmallBinaryIndex:
+class _KeyedIndex:
+    """What the two binary indexes share: searching through integer keys, in numpy on the CPU.
+
+    A subclass fills in :meth:`_nearest`, which returns numpy arrays for queries on the
+    CPU and tensors elsewhere (see :func:`_keys`).
+    """
+
+    def search(self, queries: Tensor, k: int) -> tuple[Tensor, Tensor]:
+        """Distances and indices (B, k) of the k nearest rows of each 0/1 query (B, F), nearest first."""
+        distance, index = self._nearest(queries, k)
+        if isinstance(distance, np.ndarray):
+            return torch.from_numpy(distance.astype(_NUMPY_DTYPES[queries.dtype])), torch.from_numpy(index)
+        return distance.to(queries.dtype), index
+
+    def search_arrays(self, queries: Tensor, k: int) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`search` of queries on the CPU in numpy, the distances as integers (int64)."""
+        distance, index = self._nearest(queries, k)
+        assert isinstance(distance, np.ndarray) and isinstance(index, np.ndarray), "queries on the CPU"
+        return distance, index
+
+    def _nearest(self, queries: Tensor, k: int) -> tuple[Tensor, Tensor] | tuple[np.ndarray, np.ndarray]:
+        raise NotImplementedError
+
+
+class SmallBinaryIndex(_KeyedIndex):
     """0/1 rows as the columns of a (F, N) matrix, ranked by squared Euclidean distance.
 
     Args:
@@ -160,11 +196,12 @@ class SmallBinaryIndex:
 
     def __init__(self, rows: Tensor, query_ones: int | None = None) -> None:
         self.query_ones = query_ones
-        self.columns = rows.T.contiguous()
-        self.offsets = self._offsets(rows)
+        self.columns = _scaled(rows.T).contiguous()
+        self.row_keys = _row_keys(self._offsets(rows), 0)
+        self.row_key_array = self.row_keys.numpy() if self.row_keys.is_cpu else None
         self.int8_columns: Tensor | None = None
         if _int8_product_works(rows.device):
-            self.int8_columns, self.int_offsets = _as_int8(self.columns, self.offsets)
+            self.int8_columns = _as_int8(rows.T)
 
     def _offsets(self, rows: Tensor) -> Tensor:
         """|x| of each row (N,), plus |q| where every query has ``query_ones`` ones."""
@@ -176,48 +213,102 @@ class SmallBinaryIndex:
 
     def extend(self, rows: Tensor) -> None:
         """Add stored rows (K, F) at the end in amortised O(len(rows))."""
-        append_rows(self, "columns", rows.T, dim=1)
-        offsets = self._offsets(rows)
-        append_rows(self, "offsets", offsets)
+        start = len(self)
+        append_rows(self, "columns", _scaled(rows.T), dim=1)
+        append_rows(self, "row_keys", _row_keys(self._offsets(rows), start))
+        self.row_key_array = self.row_keys.numpy() if self.row_keys.is_cpu else None
         if self.int8_columns is not None:
-            columns, int_offsets = _as_int8(rows.T, offsets)
-            append_rows(self, "int8_columns", columns, dim=1)
-            append_rows(self, "int_offsets", int_offsets)
+            append_rows(self, "int8_columns", _as_int8(rows.T), dim=1)
 
-    def search(self, queries: Tensor, k: int) -> tuple[Tensor, Tensor]:
-        """Distances and indices (B, k) of the k nearest rows of each 0/1 query (B, F), nearest first."""
-        # |q - x|^2 = |q| + |x| - 2 q.x for 0/1 vectors, every term an exact integer; ranked in
-        # the blocks DenseIndex ranks in, so that ties fall alike.
-        if self.int8_columns is not None and len(queries) >= INT8_BATCH:
-            return self._search_int8(queries, k)
-        counted = None if self.query_ones is not None else queries.sum(dim=1, keepdim=True)
-
-        def distance(start: int, end: int) -> Tensor:
-            products = torch.addmm(self.offsets[start:end], queries, self.columns[:, start:end], alpha=-2.0)
-            return products if counted is None else products.add_(counted)
-
-        return _nearest_in_blocks(distance, len(self), k)
-
-    def _search_int8(self, queries: Tensor, k: int) -> tuple[Tensor, Tensor]:
-        # Without a fixed |q|, ranked by |x| - 2 q.x, each query's distances less its own |q|:
-        # the same comparisons between exact integers, so the same top-k, ties included.
-        assert self.int8_columns is not None
-        query_bits = queries.to(torch.int8)
-
-        def distance(start: int, end: int) -> Tensor:
-            products = torch._int_mm(query_bits, self.int8_columns[:, start:end])
-            return products.add_(self.int_offsets[start:end])
-
-        values, index = _nearest_in_blocks(distance, len(self), k)
-        distances = values.to(queries.dtype)
-        if self.query_ones is None:
-            distances.add_(queries.sum(dim=1, keepdim=True))
-        return distances, index
+    def _nearest(self, queries: Tensor, k: int) -> tuple[Tensor, Tensor] | tuple[np.ndarray, np.ndarray]:
+        if self.int8_columns is not None and queries.shape[0] >= INT8_BATCH:
+            products = torch._int_mm(queries.to(torch.int8), self.int8_columns)  # -2 q.x
+            keys = _keys(products, 1 << ROW_BITS, self.row_keys, self.row_key_array)
+        else:
+            keys = _keys(queries @ self.columns, 1, self.row_keys, self.row_key_array)
+        ones = None if self.query_ones is not None else queries
+        return _decoded(_smallest([keys], min(k, self.columns.shape[1])), ones)
 
 
-def _as_int8(columns: Tensor, offsets: Tensor) -> tuple[Tensor, Tensor]:
-    """The int8 copy of 0/1 columns (-2 x, so that the product gives -2 q.x) and int32 offsets."""
-    return columns.mul(-2).to(torch.int8), offsets.to(torch.int32)
+def _keys(products: Tensor, scale: int, row_keys: Tensor, row_key_array: np.ndarray | None) -> ArrayT:
+    """Search keys (B, N) of products with the stored rows: ``products * scale + row_keys``.
+
+    The products and ``scale`` give -2 q.x << ROW_BITS, so that the keys hold each row's
+    distance (less the query's own ones where the index does not fix them) above its
+    index. On the CPU the keys, their ranking and decoding are numpy arrays: at a
+    step's few views torch's few microseconds per call would be most of the search's
+    time, and its top-k takes three times numpy's partition's (240 µs against 75 for
+    256 views of 128 keys).
+
+    Args:
+        products: (B, N) on the memory's device.
+        scale: what the products still need multiplying by.
+        row_keys: (N,) the rows' parts of the keys (:func:`_row_keys`).
+        row_key_array: their numpy view on the CPU (a view costs a microsecond each time).
+    """
+    if not products.is_cpu:
+        return products.to(torch.int64).mul_(scale).add_(row_keys)
+    if products.dtype is torch.bfloat16:  # which numpy does not have
+        products = products.to(torch.int64)
+    keys = products.numpy().astype(np.int64, copy=False)
+    if scale != 1:
+        keys *= scale
+    keys += row_keys.numpy() if row_key_array is None else row_key_array
+    return keys
+
+
+def _smallest(blocks: list[ArrayT], k: int) -> ArrayT:
+    """The k smallest keys of each row of the blocks (B, N_i) put side by side, ascending."""
+    if isinstance(blocks[0], np.ndarray):  # keys of our own: partitioned and sorted in place
+        keys = blocks[0] if len(blocks) == 1 else np.concatenate(blocks, axis=1)
+        if k < keys.shape[1]:
+            keys.partition(k - 1, axis=1)
+            keys = keys[:, :k]
+        keys.sort(axis=1)
+        return keys
+    keys = blocks[0] if len(blocks) == 1 else torch.cat(blocks, dim=1)
+    return torch.topk(keys, k, largest=False).values
+
+
+def _decoded(keys: ArrayT, ones: Tensor | None) -> tuple[ArrayT, ArrayT]:
+    """The integer distances and the row indices that search keys hold.
+
+    Args:
+        keys: the nearest keys (B, k), as :func:`_smallest` gives them.
+        ones: the queries (B, F) where the keys hold distances less their own ones, else None.
+    """
+    distance, index = keys >> ROW_BITS, keys & ROW_MASK
+    if ones is not None and isinstance(distance, np.ndarray):
+        distance += ones.numpy().sum(1).astype(np.int64)[:, None]
+    elif ones is not None:
+        distance += ones.sum(1).long()[:, None]
+    return distance, index
+
+
+def _block_keys(popcounts: Tensor, start: int) -> Tensor:
+    """Each row's part of its keys within its block: ``popcount << CHUNK_BITS | row % CHUNK``."""
+    rows = torch.arange(start, start + len(popcounts), device=popcounts.device, dtype=torch.int32)
+    return (popcounts.to(torch.int32) << CHUNK_BITS).add_(rows & (CHUNK - 1))
+
+
+def _row_keys(offsets: Tensor, start: int) -> Tensor:
+    """Each row's part of its search keys: its distance offset and its index, ``offset << ROW_BITS | row``."""
+    rows = torch.arange(start, start + len(offsets), device=offsets.device)
+    return (offsets.to(torch.int64) << ROW_BITS).add_(rows)
+
+
+def _scaled(columns: Tensor) -> Tensor:
+    """0/1 columns times -2 << ROW_BITS, so that the product with a query is its part of the keys.
+
+    Exact in float32: every product and partial sum is a multiple of 2^33 by an integer
+    below 2^24.
+    """
+    return columns * float(-2 << ROW_BITS)
+
+
+def _as_int8(columns: Tensor) -> Tensor:
+    """The int8 copy of 0/1 columns, holding -2 x, so that the product with a query gives -2 q.x."""
+    return columns.mul(-2).to(torch.int8)
 
 
 @functools.cache
@@ -230,7 +321,7 @@ def _int8_product_works(device: torch.device) -> bool:
         return False
 
 
-class BinaryIndex:
+class BinaryIndex(_KeyedIndex):
     """Bit-packed 0/1 rows ranked by Hamming distance (the squared Euclidean distance of 0/1 vectors).
 
     Args:
@@ -241,7 +332,7 @@ class BinaryIndex:
     def __init__(self, packed: Tensor, popcounts: Tensor) -> None:
         self.packed = packed
         self.popcounts = popcounts
-        self.uniform = bool(len(popcounts) == 0 or (popcounts == popcounts[0]).all())
+        self.block_keys = _block_keys(popcounts, 0)
 
     @classmethod
     def from_features(cls, features: Tensor) -> BinaryIndex:
@@ -263,11 +354,8 @@ class BinaryIndex:
             packed: all stored rows, bit-packed, the old ones first and unchanged.
             popcounts: the number of ones of each of them.
         """
-        old = len(self.popcounts)
-        new = popcounts[old:]
-        if len(new):
-            first = popcounts[0]
-            self.uniform = self.uniform and bool((new == first).all())
+        old = len(self.block_keys)
+        append_rows(self, "block_keys", _block_keys(popcounts[old:], old))
         self.packed, self.popcounts = packed, popcounts
 
     @property
@@ -275,26 +363,20 @@ class BinaryIndex:
         """Feature width, padded to a whole byte."""
         return self.packed.shape[1] * 8
 
-    def search(self, queries: Tensor, k: int) -> tuple[Tensor, Tensor]:
-        """Hamming distances and indices (B, k) of the k nearest rows of each 0/1 query, nearest first."""
+    def _nearest(self, queries: Tensor, k: int) -> tuple[Tensor, Tensor] | tuple[np.ndarray, np.ndarray]:
+        # Within a block, int32 keys popcount - 2 dot << CHUNK_BITS | row in the block: a third
+        # of the int64 keys' cost on blocks of 4096 views, whose conversions are most of it.
         k = min(k, len(self.packed))
-        query_bits = torch.nn.functional.pad(queries, (0, self.width - queries.shape[1]))
-        query_ones = query_bits.sum(dim=1, keepdim=True)
-        query_bits = query_bits.to(torch.bfloat16)
-        best = []
+        query_bits = torch.nn.functional.pad(queries, (0, self.width - queries.shape[1])).to(torch.bfloat16)
+        best, starts = [], []
         for start in range(0, len(self.packed), CHUNK):
-            block = unpack_bits(self.packed[start : start + CHUNK])
-            dots = query_bits @ block.T
-            if self.uniform:  # equal popcounts: the largest dot product is the nearest
-                values, index = torch.topk(dots, min(k, len(block)), dim=1)
-                values = values.float()
-            else:  # rank by popcount - 2 dot, the Hamming distance less the query's own ones
-                score = self.popcounts[start : start + CHUNK].float() - 2.0 * dots.float()
-                values, index = torch.topk(score, min(k, len(block)), dim=1, largest=False)
-            best.append((values, index + start))
-        values, index = _merge(best, k, largest=self.uniform)
-        if self.uniform:
-            distance = query_ones + self.popcounts[index].float() - 2.0 * values
-        else:
-            distance = query_ones + values
-        return distance, index
+            dots = query_bits @ unpack_bits(self.packed[start : start + CHUNK]).T
+            keys = dots.to(torch.int32).mul_(-2 << CHUNK_BITS).add_(self.block_keys[start : start + CHUNK])
+            best.append(torch.topk(keys, min(k, keys.shape[1]), largest=False).values)
+            starts.append(start)
+        block = torch.cat(best, dim=1) if len(best) > 1 else best[0]
+        first = torch.tensor(starts).repeat_interleave(torch.tensor([b.shape[1] for b in best]))
+        row = (block & (CHUNK - 1)).long().add_(first)
+        keys = _keys((block >> CHUNK_BITS).long(), 1 << ROW_BITS, row, None)
+        # Keyed by popcount - 2 dot, the Hamming distance less the query's own ones.
+        return _decoded(_smallest([keys], k), queries)

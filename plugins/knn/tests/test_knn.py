@@ -143,15 +143,16 @@ def test_binary_search_equals_brute_force_also_across_chunks_and_uneven_rows(row
     assert torch.equal(brute.gather(1, index), distance)
 
 
-@pytest.mark.parametrize("rows", [100, 4096 + 37])
+@pytest.mark.parametrize("rows", [100, 4096 + 37])  # one block of BinaryIndex's and two
 @pytest.mark.parametrize("batch", [16, 40])  # below and from INT8_BATCH on: float32 and int8 products
 @pytest.mark.parametrize("fixed_ones", [False, True])
-def test_the_small_index_ranks_ties_as_the_dense_index_does_also_after_an_extend(rows, batch, fixed_ones):
+def test_binary_searches_rank_ties_in_stored_order_also_after_an_extend(rows, batch, fixed_ones):
     # Few features and few ones: most distances tie, so the neighbours chosen at the k-th
-    # distance, and their order, show whether the searches break ties alike.
-    from fir_memory_knn.search import INT8_BATCH, DenseIndex, SmallBinaryIndex
+    # distance, and their order, show the tie rule: the earlier-stored row first, in every
+    # binary index, as a stable sort of the brute-force distances has them.
+    from fir_memory_knn import search
 
-    assert 16 < INT8_BATCH <= 40
+    assert 16 < search.INT8_BATCH <= 40
     generator = torch.Generator().manual_seed(rows + batch)
     stored = (torch.rand(rows, 12, generator=generator) < 0.2).float()
     if fixed_ones:  # a one-hot in each of 3 blocks of 4 features, as an encoder of cells gives
@@ -159,13 +160,17 @@ def test_the_small_index_ranks_ties_as_the_dense_index_does_also_after_an_extend
         queries = torch.zeros(batch, 12).scatter_(1, hot, 1.0)
     else:
         queries = (torch.rand(batch, 12, generator=generator) < 0.2).float()
-    query_ones = 3 if fixed_ones else None
-    expected = DenseIndex(stored).search(queries, 7)
-    small = SmallBinaryIndex(stored[:50], query_ones)
+    brute = ((queries[:, None, :] - stored[None, :, :]) ** 2).sum(-1)
+    expected = torch.sort(brute, dim=1, stable=True)
+    small = search.SmallBinaryIndex(stored[:50], 3 if fixed_ones else None)
     small.extend(stored[50:])
-    for index in (SmallBinaryIndex(stored, query_ones), small):
+    packed = search.BinaryIndex.from_features(stored)
+    grown = search.BinaryIndex.from_features(stored[:50])
+    grown.extend(packed.packed, packed.popcounts)
+    indexes = [search.SmallBinaryIndex(stored, 3 if fixed_ones else None), small, packed, grown]
+    for index in indexes:
         distance, order = index.search(queries, 7)
-        assert torch.equal(distance, expected[0]) and torch.equal(order, expected[1])
+        assert torch.equal(distance, expected.values[:, :7]) and torch.equal(order, expected.indices[:, :7])
 
 
 def test_the_small_index_searches_as_well_without_int8_products(monkeypatch):
@@ -226,3 +231,47 @@ def test_binary_fear_is_the_inverse_distance_vote_of_the_neighbours(phobia, batc
     weights = 1.0 / (brute + 0.25)
     expected = (weights * data.labels[index]).sum(1) / weights.sum(1)
     assert np.allclose(memory.fear(views), expected, atol=1e-6)
+
+
+@pytest.mark.parametrize("kernel", ["inverse", "uniform", "gaussian"])
+def test_a_views_fear_does_not_depend_on_its_batch_or_the_index_that_serves_it(phobia, kernel, monkeypatch):
+    # Batches of 1 and 64 go through the unpacked rows (on one view in float32, on 64 in
+    # int8), larger ones through the bit-packed rows; with ties in stored order all find
+    # the same neighbours in the same order, so the fear is the same bit for bit.
+    from fir_memory_knn import memory as knn_memory
+
+    data, heldout = phobia
+    memory = fir_memory.create("knn", kernel=kernel, bandwidth=2.0)
+    memory.fit(data, heldout=heldout)
+    memory.fear_cache.capacity = 0
+    monkeypatch.setattr(knn_memory, "SMALL_WORK", 64 * memory.size)
+    views = np.concatenate([heldout.obs] * (4096 // len(heldout) + 1))[:4096]
+    features = memory.encoder.encode(memory.encoder.batch(views)[0])
+    assert type(memory.index(64)).__name__ == "SmallBinaryIndex"
+    assert type(memory.index(65)).__name__ == "BinaryIndex"
+    whole = memory.fear(views)
+    for size in (1, 64):
+        parts = np.concatenate([memory.fear(views[i : i + size]) for i in range(0, 256, size)])
+        assert np.array_equal(parts, whole[:256])
+    small, packed = memory.index(1), memory.index(65)
+    for got, want in zip(small.search(features[:64], 5), packed.search(features[:64], 5), strict=True):
+        assert torch.equal(got, want)
+
+
+@pytest.mark.parametrize("kernel", ["inverse", "uniform", "gaussian"])
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_the_numpy_vote_on_the_cpu_is_the_torch_vote(phobia, kernel, dtype):
+    # The CPU looks the kernel's weights up by integer distance, in numpy; other devices
+    # compute them in torch. The weights are equal; the sums may round otherwise.
+    data, heldout = phobia
+    memory = fir_memory.create("knn", kernel=kernel, bandwidth=2.0, delta=0.25).to(dtype)
+    memory.fit(data, heldout=heldout)
+    features = memory.encoder.encode(memory.encoder.batch(heldout.obs)[0]).to(dtype)
+    with torch.inference_mode():
+        expected = memory._vote(*memory.neighbours(features))
+        got = memory.score(features)
+        distance = torch.arange(len(memory._weight_table()), dtype=dtype)
+        assert torch.equal(torch.from_numpy(memory._weight_table()), memory._kernel(distance))
+    assert got.dtype == dtype
+    torch.testing.assert_close(got, expected, rtol=1e-6, atol=1e-7)
+    assert float(expected.std()) > 0.1  # votes of every kind, not one value throughout
