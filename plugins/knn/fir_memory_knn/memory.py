@@ -17,7 +17,11 @@ MiniGrid features and "l2" the examples are stored bit-packed (1/32 of float32)
 and searched by Hamming distance, which for 0/1 vectors is the squared Euclidean
 distance; any other encoder or metric stores float32 rows. Either way a call is
 one batched product per block of stored rows and one top-k, never a loop over
-queries.
+queries. Of binary examples at the same distance the earlier-stored votes first
+(see :mod:`fir_memory_knn.search`), so a view's fear does not depend on the batch
+it comes in. On the CPU the binary search's ranking and the vote run in numpy,
+the kernel's weights looked up by the integer distance: at the few views of an
+environment step each torch call would cost more than the arithmetic it does.
 
 Dense vectors (``encoder="vector"``, standardised by the encoder) are also
 weighted by relevance before the search: with few examples, a plain distance
@@ -49,6 +53,7 @@ import torch
 from torch import Tensor
 
 from fir_memory.backend import Examples, FearMemory, MemoryConfig, append_rows, require
+from fir_memory_knn import search
 from fir_memory_knn.search import BinaryIndex, DenseIndex, SmallBinaryIndex, unpack_bits
 
 SMALL = 8192
@@ -181,9 +186,9 @@ class KNNMemory(FearMemory[KNNConfig]):
 
         Rebuilt when the examples change. A small bit-packed memory also keeps its rows
         unpacked (a float and an int8 copy, at most SMALL x F each, not saved) and
-        searches small batches through them: the same exact distances in fewer
-        operations, which is what counts on every environment step; large batches go
-        through the bit-packed rows.
+        searches small batches through them: the same neighbours, ties included, in
+        fewer operations, which is what counts on every environment step; large
+        batches go through the bit-packed rows.
         """
         stamp = self._stamp()
         if self._index is None or self._index[0] != stamp:
@@ -224,7 +229,7 @@ class KNNMemory(FearMemory[KNNConfig]):
     def score(self, features: Tensor) -> Tensor:
         features = self._weigh(features)
         index = self.index(features.shape[0])
-        if isinstance(index, DenseIndex) or not features.is_cpu:
+        if isinstance(index, DenseIndex) or not search.in_numpy(features):
             return self._vote(*index.search(features, self.config.k))
         # Binary rows on the CPU: in numpy, the weights looked up by the integer distance. At
         # a step's few views each torch call would cost more than the arithmetic it does.

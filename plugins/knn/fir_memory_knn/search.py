@@ -6,15 +6,13 @@ Three indexes, all exact:
   cosine distance: one matrix product and one top-k per chunk of rows.
 - :class:`SmallBinaryIndex` keeps the 0/1 rows of a small memory unpacked, as the
   columns of a (F, N) matrix, for the batches of environment steps: one
-  contiguous product and one top-k (a product with a transposed (N, F) matrix
-  costs twice as much at these sizes). On the CPU, searches of up to ARRAY_WORK
-  query-row pairs run in numpy (a step of a few views, where torch's few
-  microseconds per operation would be most of the time); larger ones multiply
-  float32 columns in torch, and from INT8_BATCH views on int8 columns holding
-  -2 x in int32 (``torch._int_mm``: seven times float32's speed for 256 views of
-  539 features, where the CPU has int8 units; without it, float32). Where the
-  encoder fixes the number of ones of a view (MiniGrid's one-hot cells: 49), it
-  is added in with the rows' own counts rather than counted for each query.
+  contiguous product (a product with a transposed (N, F) matrix costs twice as
+  much at these sizes). Batches of a few views multiply float32 columns; from
+  INT8_BATCH views on, int8 columns holding -2 x are multiplied in int32
+  (``torch._int_mm``: seven times float32's speed for 256 views of 539 features,
+  where the CPU has int8 units; without it, float32). Where the encoder fixes the
+  number of ones of a view (MiniGrid's one-hot cells: 49), it is added in with
+  the rows' own counts rather than counted for each query.
 - :class:`BinaryIndex` keeps 0/1 rows bit-packed (one bit per feature: 1/32 of
   float32) and ranks them by Hamming distance, which for 0/1 vectors equals the
   squared Euclidean distance. Each chunk of rows is unpacked through a 256-entry
@@ -25,11 +23,16 @@ Three indexes, all exact:
   exist). Rows with more than 256 ones would not be exact in bfloat16 and are
   refused; MiniGrid's one-hot views have 49 (147 with all channels).
 
-The two binary indexes rank by integer keys ``distance << ROW_BITS | row``: one
-key per stored row, unique, so a top-k over them is the same whatever the
-library, the block sizes or the order of a product's sums. Among rows at the same
-distance the earlier-stored comes first, so the neighbours of a view, ties
-included, do not depend on the batch it came in or on which index served it.
+The two binary indexes rank integer keys ``distance << ROW_BITS | row``, one per
+stored row and all different, so the k smallest are the same whatever finds them,
+in whatever blocks, and however a product orders its sums. Among rows at the same
+distance the earlier-stored comes first: the neighbours of a view, ties included,
+do not depend on the batch it comes in or on the index that serves it, and the
+fear is the same bit for bit. (BinaryIndex ranks each block by int32 keys local
+to the block, a third of the cost of int64 ones on large batches, and merges the
+blocks' best by the int64 keys.) On the CPU the keys are ranked by numpy's
+partition, which takes a third of torch.topk's time at a step's sizes, and
+arithmetic on the few keys left runs in numpy too; elsewhere all of it is torch.
 DenseIndex's float distances are ranked by torch.topk in chunks of CHUNK rows:
 exact ties there (duplicate rows) fall in a deterministic but unspecified order.
 """
@@ -230,6 +233,11 @@ class SmallBinaryIndex(_KeyedIndex):
         return _decoded(_smallest([keys], min(k, self.columns.shape[1])), ones)
 
 
+def in_numpy(tensor: Tensor) -> bool:
+    """Whether the keys of a search on this tensor's device are ranked in numpy: on the CPU."""
+    return tensor.is_cpu
+
+
 def _keys(products: Tensor, scale: int, row_keys: Tensor, row_key_array: np.ndarray | None) -> ArrayT:
     """Search keys (B, N) of products with the stored rows: ``products * scale + row_keys``.
 
@@ -246,7 +254,7 @@ def _keys(products: Tensor, scale: int, row_keys: Tensor, row_key_array: np.ndar
         row_keys: (N,) the rows' parts of the keys (:func:`_row_keys`).
         row_key_array: their numpy view on the CPU (a view costs a microsecond each time).
     """
-    if not products.is_cpu:
+    if not in_numpy(products):
         return products.to(torch.int64).mul_(scale).add_(row_keys)
     if products.dtype is torch.bfloat16:  # which numpy does not have
         products = products.to(torch.int64)

@@ -275,3 +275,24 @@ def test_the_numpy_vote_on_the_cpu_is_the_torch_vote(phobia, kernel, dtype):
     assert got.dtype == dtype
     torch.testing.assert_close(got, expected, rtol=1e-6, atol=1e-7)
     assert float(expected.std()) > 0.1  # votes of every kind, not one value throughout
+
+
+@pytest.mark.parametrize("batch", [8, 64, 4096])  # the float32, int8 and bit-packed searches
+def test_the_torch_search_of_other_devices_finds_what_the_numpy_search_finds(phobia, batch, monkeypatch):
+    # Off the CPU the keys are ranked by torch.topk and the vote is torch's; run that branch
+    # here by saying no tensor is ranked in numpy.
+    from fir_memory_knn import memory as knn_memory
+    from fir_memory_knn import search
+
+    data, heldout = phobia
+    memory = fir_memory.create("knn", kernel="gaussian", bandwidth=2.0)
+    memory.fit(data, heldout=heldout)
+    monkeypatch.setattr(knn_memory, "SMALL_WORK", 64 * memory.size)
+    views = np.concatenate([heldout.obs] * (batch // len(heldout) + 1))[:batch]
+    features = memory.encoder.encode(memory.encoder.batch(views)[0])
+    with torch.inference_mode():
+        expected_neighbours, expected_fear = memory.neighbours(features), memory.score(features)
+        monkeypatch.setattr(search, "in_numpy", lambda tensor: False)
+        neighbours, fear = memory.neighbours(features), memory.score(features)
+    assert all(torch.equal(a, b) for a, b in zip(neighbours, expected_neighbours, strict=True))
+    torch.testing.assert_close(fear, expected_fear, rtol=1e-6, atol=1e-7)
