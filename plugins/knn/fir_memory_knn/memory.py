@@ -235,7 +235,7 @@ class KNNMemory(FearMemory[KNNConfig]):
         # a step's few views each torch call would cost more than the arithmetic it does.
         distance, rows = index.search_arrays(features, self.config.k)
         weights = self._weight_table().take(distance)
-        votes = self._buffers["values"].numpy().take(rows)
+        votes = self._label_array().take(rows)
         total = np.add.reduce(weights, 1)  # (ndarray.sum's Python layer costs as much as the sum)
         if self.config.kernel == "gaussian":  # weights that may all underflow to 0
             np.maximum(total, 1e-30, out=total)
@@ -254,6 +254,15 @@ class KNNMemory(FearMemory[KNNConfig]):
             distance = torch.arange(2 * self._buffers["packed"].shape[1] * 8 + 1, dtype=self.dtype)
             cached = (key, self._kernel(distance).numpy())
             self.__dict__["_weights"] = cached
+        return cached[1]
+
+    def _label_array(self) -> np.ndarray:
+        """The numpy view of the stored labels (a new view costs a microsecond at every step)."""
+        values = self._buffers["values"]
+        cached = self.__dict__.get("_labels")
+        if cached is None or cached[0] is not values:  # appends, writes and loads replace the tensor
+            cached = (values, values.numpy())
+            self.__dict__["_labels"] = cached
         return cached[1]
 
     def _kernel(self, distance: Tensor) -> Tensor:
