@@ -230,7 +230,7 @@ class SmallBinaryIndex(_KeyedIndex):
         else:
             keys = _keys(queries @ self.columns, 1, self.row_keys, self.row_key_array)
         ones = None if self.query_ones is not None else queries
-        return _decoded(_smallest([keys], min(k, self.columns.shape[1])), ones)
+        return _decoded(_smallest(keys, min(k, self.columns.shape[1])), ones)
 
 
 def in_numpy(tensor: Tensor) -> bool:
@@ -256,8 +256,6 @@ def _keys(products: Tensor, scale: int, row_keys: Tensor, row_key_array: np.ndar
     """
     if not in_numpy(products):
         return products.to(torch.int64).mul_(scale).add_(row_keys)
-    if products.dtype is torch.bfloat16:  # which numpy does not have
-        products = products.to(torch.int64)
     keys = products.numpy().astype(np.int64, copy=False)
     if scale != 1:
         keys *= scale
@@ -265,16 +263,14 @@ def _keys(products: Tensor, scale: int, row_keys: Tensor, row_key_array: np.ndar
     return keys
 
 
-def _smallest(blocks: list[ArrayT], k: int) -> ArrayT:
-    """The k smallest keys of each row of the blocks (B, N_i) put side by side, ascending."""
-    if isinstance(blocks[0], np.ndarray):  # keys of our own: partitioned and sorted in place
-        keys = blocks[0] if len(blocks) == 1 else np.concatenate(blocks, axis=1)
+def _smallest(keys: ArrayT, k: int) -> ArrayT:
+    """The k smallest keys of each row (B, N), ascending; a numpy array is partitioned in place."""
+    if isinstance(keys, np.ndarray):
         if k < keys.shape[1]:
             keys.partition(k - 1, axis=1)
             keys = keys[:, :k]
         keys.sort(axis=1)
         return keys
-    keys = blocks[0] if len(blocks) == 1 else torch.cat(blocks, dim=1)
     return torch.topk(keys, k, largest=False).values
 
 
@@ -372,8 +368,9 @@ class BinaryIndex(_KeyedIndex):
         return self.packed.shape[1] * 8
 
     def _nearest(self, queries: Tensor, k: int) -> tuple[Tensor, Tensor] | tuple[np.ndarray, np.ndarray]:
-        # Within a block, int32 keys popcount - 2 dot << CHUNK_BITS | row in the block: a third
-        # of the int64 keys' cost on blocks of 4096 views, whose conversions are most of it.
+        # Keyed by popcount - 2 dot, the Hamming distance less the query's own ones. Within a
+        # block the keys are int32, ``popcount - 2 dot << CHUNK_BITS | row in the block``: a
+        # third of int64 keys' cost on blocks of 4096 views, whose conversions are most of it.
         k = min(k, len(self.packed))
         query_bits = torch.nn.functional.pad(queries, (0, self.width - queries.shape[1])).to(torch.bfloat16)
         best, starts = [], []
@@ -383,8 +380,8 @@ class BinaryIndex(_KeyedIndex):
             best.append(torch.topk(keys, min(k, keys.shape[1]), largest=False).values)
             starts.append(start)
         block = torch.cat(best, dim=1) if len(best) > 1 else best[0]
-        first = torch.tensor(starts).repeat_interleave(torch.tensor([b.shape[1] for b in best]))
+        kept = torch.tensor([b.shape[1] for b in best], device=block.device)
+        first = torch.tensor(starts, device=block.device).repeat_interleave(kept)
         row = (block & (CHUNK - 1)).long().add_(first)
         keys = _keys((block >> CHUNK_BITS).long(), 1 << ROW_BITS, row, None)
-        # Keyed by popcount - 2 dot, the Hamming distance less the query's own ones.
-        return _decoded(_smallest([keys], k), queries)
+        return _decoded(_smallest(keys, k), queries)
