@@ -56,6 +56,19 @@ from fir_memory.phobia import AVOID, OTHER, PhobiaDataset
 _EVAL_CHUNK = 4096
 """Observations scored per forward pass: larger batches are scored in chunks of this many."""
 
+_INFERENCE_MODE: Any = getattr(torch._C, "_InferenceMode", None)
+"""``torch.inference_mode`` without its Python layers, which cost 2 µs of a step's fear call.
+
+``with torch.inference_mode():`` builds a decorator-capable object and enters the C++
+guard ``torch._C._InferenceMode``; entering the guard directly costs 0.9 µs (measured
+alternating with the scoring benchmark's bare work). Where a torch build lacks it as a
+context manager, the public one serves.
+"""
+if _INFERENCE_MODE is None or not hasattr(_INFERENCE_MODE, "__enter__"):
+    _INFERENCE_MODE = torch.inference_mode
+
+_CPU = torch.device("cpu")
+
 SUPPORTED_DTYPES = (torch.float32, torch.float64)
 """The floating dtypes a memory computes in: float32 (the default) or float64 (after ``.double()``)."""
 
@@ -599,9 +612,9 @@ class FearMemory(nn.Module, ABC, Generic[ConfigT]):
             )
         if self._holds_nothing():
             return np.zeros(batch.shape[0], dtype=np.float32)
-        with torch.inference_mode():
+        with _INFERENCE_MODE(True):
             features = self.encoder.encode(batch)
-            if features.dtype is not self.dtype or self.device.type != "cpu":
+            if features.dtype is not self.dtype or self.device != _CPU:  # (device.type costs 7 times as much)
                 features = features.to(device=self.device, dtype=self.dtype)
             values = self.score(features)
         if values.shape != batch.shape[:1]:
@@ -612,10 +625,11 @@ class FearMemory(nn.Module, ABC, Generic[ConfigT]):
         if values.dtype is not torch.float32 or not values.is_cpu:
             values = values.to(dtype=torch.float32, device="cpu")
         # A clip to [0, 1] at a third of np.clip's call cost. NaN passes through both, and
-        # the sum of values in [0, 1] is NaN only through one: one call checks them all.
+        # the sum of values in [0, 1] is NaN only through one: one call checks them all
+        # (np.add.reduce: ndarray.sum's Python layer costs as much as the sum here).
         fear = np.maximum(values.numpy(), 0.0)
         np.minimum(fear, 1.0, out=fear)
-        if math.isnan(fear.sum()):
+        if math.isnan(np.add.reduce(fear)):
             raise BackendError(f"{type(self).__name__}.score returned NaN fear")
         return fear
 

@@ -162,3 +162,30 @@ def test_write_stores_examples_without_fitting():
 def test_a_backend_without_write_says_so(phobia_pair):
     with pytest.raises(NotImplementedError, match="does not store examples"):
         fir_memory.create("oracle").write(phobia_pair[0])
+
+
+def test_scoring_runs_in_inference_mode_and_leaves_it_also_when_a_backend_fails(phobia_pair, monkeypatch):
+    # The core enters torch's inference-mode guard itself (its Python wrapper costs a tenth
+    # of a step's fear call); the mode must hold during score and end with it, error or not.
+    data, heldout = phobia_pair
+    memory = fir_memory.create("knn")
+    memory.fit(data, heldout=heldout)
+    memory.fear_cache.capacity = 0
+    seen = []
+    score = memory.score
+
+    def recording(features):
+        seen.append(torch.is_inference_mode_enabled())
+        return score(features)
+
+    monkeypatch.setattr(memory, "score", recording)
+    assert memory.fear(heldout.obs[:4]).shape == (4,) and seen == [True]
+    assert not torch.is_inference_mode_enabled()
+
+    def failing(features):
+        raise RuntimeError("a backend's bug")
+
+    monkeypatch.setattr(memory, "score", failing)
+    with pytest.raises(RuntimeError, match="a backend's bug"):
+        memory.fear(heldout.obs[:4])
+    assert not torch.is_inference_mode_enabled()

@@ -254,7 +254,7 @@ class HopfieldMemory(EpisodicMemory[HopfieldConfig]):
         self._bias_stale = self._bias_stale or self.config.balance != "none"
 
     def stored_count(self) -> int:
-        return self.avoid.shape[0]
+        return self._buffers["avoid"].shape[0]  # (nn.Module's attribute lookup costs more, at every score)
 
     def sync(self) -> None:
         """Recompute the class term of every pattern after appends changed the class counts (O(N))."""

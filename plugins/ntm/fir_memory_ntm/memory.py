@@ -293,7 +293,7 @@ class NTMMemory(EpisodicMemory[NTMConfig]):
         self._usage_stale = True
 
     def stored_count(self) -> int:
-        return self.slot_keys.shape[0]  # one row per written slot
+        return self._buffers["slot_keys"].shape[0]  # one row per written slot (every score asks)
 
     def sync(self) -> None:
         """Fill in the usage appends left out (``slots=None``): slot i's is ``usage_decay ** (N - 1 - i)``.
