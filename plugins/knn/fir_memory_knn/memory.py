@@ -21,7 +21,9 @@ queries. Of binary examples at the same distance the earlier-stored votes first
 (see :mod:`fir_memory_knn.search`), so a view's fear does not depend on the batch
 it comes in. On the CPU the binary search's ranking and the vote run in numpy,
 the kernel's weights looked up by the integer distance: at the few views of an
-environment step each torch call would cost more than the arithmetic it does.
+environment step each torch call would cost more than the arithmetic it does. A
+small memory's unpacked rows hold the labels in their search keys, so that the
+vote of a step reads distances and labels from the same few keys.
 
 Dense vectors (``encoder="vector"``, standardised by the encoder) are also
 weighted by relevance before the search: with few examples, a plain distance
@@ -46,7 +48,7 @@ all the examples at once would give.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, ClassVar, Literal
+from typing import Any, ClassVar, Literal, NamedTuple
 
 import numpy as np
 import torch
@@ -54,14 +56,12 @@ from torch import Tensor
 
 from fir_memory.backend import Examples, FearMemory, MemoryConfig, append_rows, require
 from fir_memory_knn import search
-from fir_memory_knn.search import BinaryIndex, DenseIndex, SmallBinaryIndex, unpack_bits
+from fir_memory_knn.search import SMALL_ROWS, BinaryIndex, DenseIndex, SmallBinaryIndex, unpack_bits
 
-SMALL = 8192
-"""Bit-packed memories up to this size keep their rows unpacked too, for small batches."""
+SMALL = SMALL_ROWS
+"""Bit-packed memories up to this size (8,192) keep their rows unpacked too, for small batches."""
 SMALL_WORK = 1 << 19
 """Batches with queries x stored rows up to this are searched through the unpacked rows."""
-Stamp = tuple[int, int, int]
-"""Which stored rows a search index was built for (see ``KNNMemory._stamp``)."""
 RELIEF_SAMPLE = 2048
 """ReliefF looks at most this many training examples (drawn under the fit's seed)."""
 RELIEF_NEIGHBOURS = 5
@@ -94,6 +94,17 @@ class KNNConfig(MemoryConfig):
         require(self, "bandwidth", self.bandwidth > 0, "a positive number")
 
 
+class Indexes(NamedTuple):
+    """The search structures over the stored examples, and the stored tensors they were built for."""
+
+    stored: tuple[Tensor, Tensor, Tensor]
+    """The buffers ``packed``, ``keys`` and ``values`` as they were when it was built."""
+    index: BinaryIndex | DenseIndex
+    """The index for any batch."""
+    small: SmallBinaryIndex | None
+    """A small bit-packed memory's unpacked rows and labels, for small batches (else None)."""
+
+
 class KNNMemory(FearMemory[KNNConfig]):
     """Stores every example; fear is the kernel-weighted avoid share of the k nearest."""
 
@@ -107,7 +118,7 @@ class KNNMemory(FearMemory[KNNConfig]):
         self.register_buffer("values", torch.zeros(0))
         # Per-feature weights learnt by ReliefF at fit (empty: unweighted).
         self.register_buffer("feature_scale", torch.zeros(0))
-        self._index: tuple[Stamp, BinaryIndex | DenseIndex, SmallBinaryIndex | None] | None = None
+        self._indexes: Indexes | None = None
 
     @property
     def binary(self) -> bool:
@@ -131,12 +142,12 @@ class KNNMemory(FearMemory[KNNConfig]):
         else:
             self.keys = examples.features.clone()
         self.values = examples.labels.to(torch.float32)
-        self._index = None
+        self._indexes = None
 
     def append_features(self, examples: Examples) -> None:
         # The stored rows grow in place (capacity doubling); a search index built for the
         # rows before the append is extended with the new rows rather than dropped.
-        cached = self._index if self._index is not None and self._index[0] == self._stamp() else None
+        cached = self._current_indexes()
         examples = Examples(self._weigh(examples.features), examples.labels)
         if self.binary:
             rows = BinaryIndex.from_features(examples.features)
@@ -145,25 +156,25 @@ class KNNMemory(FearMemory[KNNConfig]):
         else:
             append_rows(self, "keys", examples.features)
         append_rows(self, "values", examples.labels.to(torch.float32))
-        self._index = None
+        self._indexes = None
         if cached is None:
             return
-        _, index, copy = cached
+        _, index, small = cached
         if isinstance(index, BinaryIndex):
             index.extend(self.packed, self.popcounts)
-            if copy is not None and len(self.packed) <= SMALL:
-                copy.extend(examples.features)
+            if small is not None and len(self.packed) <= SMALL:
+                small.extend(examples.features, examples.labels)
             else:
-                copy = None
+                small = None
         else:
             index.extend(examples.features, keys=self.keys)
-        self._index = (self._stamp(), index, copy)
+        self._indexes = Indexes(self._stored(), index, small)
 
     def stored_count(self) -> int:
         return self._buffers["values"].shape[0]
 
     def _apply(self, fn: Any, *args: Any, **kwargs: Any) -> KNNMemory:
-        self._index = None  # built for the tensors as they were (device, dtype): rebuilt on the next search
+        self._indexes = None  # built for the tensors as they were (device, dtype): rebuilt on the next search
         return super()._apply(fn, *args, **kwargs)  # type: ignore[return-value]
 
     def _load_from_state_dict(
@@ -171,6 +182,7 @@ class KNNMemory(FearMemory[KNNConfig]):
     ) -> None:
         # Checkpoints from before feature weights were learnt hold none: unweighted.
         state_dict.setdefault(prefix + "feature_scale", torch.zeros(0))
+        self._indexes = None  # buffers of the same size are loaded in place: the index would not see it
         super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
 
     def fit_features(self, train: Examples, heldout: Examples) -> None:
@@ -185,35 +197,48 @@ class KNNMemory(FearMemory[KNNConfig]):
         """The search structure over the stored examples for a batch of ``batch`` queries.
 
         Rebuilt when the examples change. A small bit-packed memory also keeps its rows
-        unpacked (a float and an int8 copy, at most SMALL x F each, not saved) and
-        searches small batches through them: the same neighbours, ties included, in
-        fewer operations, which is what counts on every environment step; large
-        batches go through the bit-packed rows.
+        unpacked (a float and an int8 copy, at most SMALL x F each, not saved) with
+        their labels and searches small batches through them: the same neighbours,
+        ties included, in fewer operations, which is what counts on every environment
+        step; large batches go through the bit-packed rows.
         """
-        stamp = self._stamp()
-        if self._index is None or self._index[0] != stamp:
-            copy = None
+        built = self._current_indexes()
+        if built is None:
+            small = None
             if not self.binary:
                 index: BinaryIndex | DenseIndex = DenseIndex(self.keys, self.config.metric)
             else:
                 index = BinaryIndex(self.packed, self.popcounts)
                 if len(self.packed) <= SMALL:
                     rows = unpack_bits(self.packed)[:, : self.encoder.feature_dim]
-                    copy = SmallBinaryIndex(rows.to(self.dtype), self.encoder.ones_per_view)
-            self._index = (stamp, index, copy)
-        _, index, copy = self._index
-        if copy is not None and batch * len(copy) <= SMALL_WORK:
-            return copy
-        return index
+                    small = SmallBinaryIndex(rows.to(self.dtype), self.values, self.encoder.ones_per_view)
+            built = self._indexes = Indexes(self._stored(), index, small)
+        small = built.small
+        if small is not None and batch * len(small) <= SMALL_WORK:
+            return small
+        return built.index
 
-    def _stamp(self) -> Stamp:
-        # Which rows an index was built for. Writes and loads replace the stored tensors
-        # (a new address: the cached index keeps the old ones alive); appends keep the
-        # address of a storage with room to spare but change the number of rows, and never
-        # touch rows already stored. So address and length identify the rows. (Read from the
-        # buffers' dict: nn.Module's attribute lookup costs more than that at every step.)
+    def _stored(self) -> tuple[Tensor, Tensor, Tensor]:
         buffers = self._buffers
-        return (buffers["packed"].data_ptr(), buffers["keys"].data_ptr(), buffers["values"].shape[0])
+        return buffers["packed"], buffers["keys"], buffers["values"]
+
+    def _current_indexes(self) -> Indexes | None:
+        """The cached search indexes, if they were built for the examples stored now.
+
+        Writes, appends (each gives a new view of the grown storage) and loads into
+        resized buffers replace the stored tensors, so a cached search built for other
+        tensors is out of date; loads into buffers of the same size, which change them
+        in place, drop it. (The buffers are read from their dict: nn.Module's attribute
+        lookup costs more than the check at every step.)
+        """
+        built = self._indexes
+        if built is None:
+            return None
+        packed, keys, values = built.stored
+        buffers = self._buffers
+        if packed is buffers["packed"] and keys is buffers["keys"] and values is buffers["values"]:
+            return built
+        return None
 
     def neighbours(self, features: Tensor, k: int | None = None) -> tuple[Tensor, Tensor]:
         """Distances and indices (B, k) of the k nearest stored examples of encoded features (B, F)."""
@@ -227,19 +252,25 @@ class KNNMemory(FearMemory[KNNConfig]):
         return distance.cpu().numpy(), index.cpu().numpy()
 
     def score(self, features: Tensor) -> Tensor:
-        features = self._weigh(features)
+        scale = self._buffers["feature_scale"]
+        if scale.numel():  # (_weigh, inline: a call costs as much as the check at every step)
+            features = features * scale
         index = self.index(features.shape[0])
         if isinstance(index, DenseIndex) or not search.in_numpy(features):
             return self._vote(*index.search(features, self.config.k))
         # Binary rows on the CPU: in numpy, the weights looked up by the integer distance. At
         # a step's few views each torch call would cost more than the arithmetic it does.
-        distance, rows = index.search_arrays(features, self.config.k)
+        k = self.config.k
+        if isinstance(index, SmallBinaryIndex):  # the labels are in the keys
+            distance, votes = index.labelled_neighbours(features, k)
+        else:
+            distance, rows = index.search_arrays(features, k)
+            votes = self._label_array().take(rows)
         weights = self._weight_table().take(distance)
-        votes = self._label_array().take(rows)
         total = np.add.reduce(weights, 1)  # (ndarray.sum's Python layer costs as much as the sum)
         if self.config.kernel == "gaussian":  # weights that may all underflow to 0
             np.maximum(total, 1e-30, out=total)
-        return torch.from_numpy(np.add.reduce(weights * votes, 1) / total)
+        return torch.from_numpy(np.add.reduce(np.multiply(weights, votes, dtype=weights.dtype), 1) / total)
 
     def _weight_table(self) -> np.ndarray:
         """The kernel's weight of each integer distance up to the largest between binary views.

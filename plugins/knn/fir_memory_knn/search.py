@@ -4,15 +4,15 @@ Three indexes, all exact:
 
 - :class:`DenseIndex` keeps float32 rows and ranks them by squared Euclidean or
   cosine distance: one matrix product and one top-k per chunk of rows.
-- :class:`SmallBinaryIndex` keeps the 0/1 rows of a small memory unpacked, as the
-  columns of a (F, N) matrix, for the batches of environment steps: one
-  contiguous product (a product with a transposed (N, F) matrix costs twice as
-  much at these sizes). Batches of a few views multiply float32 columns; from
-  INT8_BATCH views on, int8 columns holding -2 x are multiplied in int32
-  (``torch._int_mm``: seven times float32's speed for 256 views of 539 features,
-  where the CPU has int8 units; without it, float32). Where the encoder fixes the
-  number of ones of a view (MiniGrid's one-hot cells: 49), it is added in with
-  the rows' own counts rather than counted for each query.
+- :class:`SmallBinaryIndex` keeps the 0/1 rows of a small memory (up to
+  SMALL_ROWS) unpacked, as the columns of a (F, N) matrix, with their labels, for
+  the batches of environment steps: one contiguous product (a product with a
+  transposed (N, F) matrix costs twice as much at these sizes). Batches of a few
+  views multiply float32 columns; from INT8_BATCH views on, int8 columns holding
+  -2 x are multiplied in int32 (``torch._int_mm``: seven times float32's speed for
+  256 views of 539 features, where the CPU has int8 units; without it, float32).
+  Where the encoder fixes the number of ones of a view (MiniGrid's one-hot cells:
+  49), it is added in with the rows' own counts rather than counted for each query.
 - :class:`BinaryIndex` keeps 0/1 rows bit-packed (one bit per feature: 1/32 of
   float32) and ranks them by Hamming distance, which for 0/1 vectors equals the
   squared Euclidean distance. Each chunk of rows is unpacked through a 256-entry
@@ -23,18 +23,23 @@ Three indexes, all exact:
   exist). Rows with more than 256 ones would not be exact in bfloat16 and are
   refused; MiniGrid's one-hot views have 49 (147 with all channels).
 
-The two binary indexes rank integer keys ``distance << ROW_BITS | row``, one per
-stored row and all different, so the k smallest are the same whatever finds them,
-in whatever blocks, and however a product orders its sums. Among rows at the same
-distance the earlier-stored comes first: the neighbours of a view, ties included,
-do not depend on the batch it comes in or on the index that serves it, and the
-fear is the same bit for bit. (BinaryIndex ranks each block by int32 keys local
-to the block, a third of the cost of int64 ones on large batches, and merges the
-blocks' best by the int64 keys.) On the CPU the keys are ranked by numpy's
-partition, which takes a third of torch.topk's time at a step's sizes, and
-arithmetic on the few keys left runs in numpy too; elsewhere all of it is torch.
-DenseIndex's float distances are ranked by torch.topk in chunks of CHUNK rows:
-exact ties there (duplicate rows) fall in a deterministic but unspecified order.
+The two binary indexes rank integer keys that hold each stored row's distance
+above its index, one per row and all different, so the k smallest are the same
+whatever finds them, in whatever blocks, and however a product orders its sums.
+Among rows at the same distance the earlier-stored comes first: the neighbours of
+a view, ties included, do not depend on the batch it comes in or on the index
+that serves it, and the fear is the same bit for bit. BinaryIndex's keys are
+int64, ``distance << ROW_BITS | row`` (it ranks each block by int32 keys local to
+the block, a third of the cost of int64 ones on large batches, and merges the
+blocks' best by the int64 keys). SmallBinaryIndex's keys are
+``distance << LABELLED_BITS | row << 1 | label``: small enough for float32 to hold
+them exactly, so that one product with a bias of the rows' own parts gives the
+keys, and holding the row's label, so that a vote reads it from the key. On the
+CPU the keys are ranked in numpy (a third of torch.topk's time at a step's sizes),
+and arithmetic on the few keys left runs in numpy too; elsewhere all of it is
+torch. DenseIndex's float distances are ranked by torch.topk in chunks of CHUNK
+rows: exact ties there (duplicate rows) fall in a deterministic but unspecified
+order.
 """
 
 from __future__ import annotations
@@ -57,12 +62,26 @@ INT8_BATCH = 32
 ROW_BITS = 32
 """A binary search key holds the row index in its low ROW_BITS bits and the distance above them."""
 ROW_MASK = (1 << ROW_BITS) - 1
+SMALL_ROWS = 1 << 13
+"""The most rows a SmallBinaryIndex holds: its keys hold a row index in 13 bits."""
+LABELLED_BITS = 14
+"""A SmallBinaryIndex key holds ``row << 1 | label`` in its low LABELLED_BITS bits, the distance above."""
+MAX_ONES = 256
+"""The most ones a stored binary row may have: more would not be exact in bfloat16 (BinaryIndex)."""
+_SMALL_KEY_LIMIT = 1 << (24 - LABELLED_BITS)
+"""What a SmallBinaryIndex key's distance part must stay below in magnitude to be exact in float32."""
+SORT_BYTES = 2048
+"""Rows of keys up to this many bytes are ranked by a full sort, longer ones by a partition first.
+
+numpy's vectorised sort of 32-bit keys beats partition and sort up to 512 keys a row (1.6
+against 1.9 µs for 8 rows of 128 int32 keys; 4.8 against 5.3 µs for 512), and loses from
+1,024 on; for int64 keys the crossing is near 256.
+"""
 
 ArrayT = TypeVar("ArrayT", Tensor, np.ndarray)
 """Numpy arrays or torch tensors, alike."""
 _NUMPY_DTYPES = {torch.float16: np.float16, torch.float32: np.float32, torch.float64: np.float64}
 
-_BF16_EXACT = 256
 _LUT = torch.tensor(
     [[(byte >> (7 - bit)) & 1 for bit in range(8)] for byte in range(256)], dtype=torch.bfloat16
 )
@@ -167,7 +186,7 @@ class _KeyedIndex:
     """What the two binary indexes share: searching through integer keys, in numpy on the CPU.
 
     A subclass fills in :meth:`_nearest`, which returns numpy arrays for queries on the
-    CPU and tensors elsewhere (see :func:`_keys`).
+    CPU and tensors elsewhere (see :func:`in_numpy`).
     """
 
     def search(self, queries: Tensor, k: int) -> tuple[Tensor, Tensor]:
@@ -188,49 +207,106 @@ class _KeyedIndex:
 
 
 class SmallBinaryIndex(_KeyedIndex):
-    """0/1 rows as the columns of a (F, N) matrix, ranked by squared Euclidean distance.
+    """The 0/1 rows of a small memory and their labels, ranked by squared Euclidean distance.
+
+    Each row's key is ``distance << LABELLED_BITS | row << 1 | label``. Its part that
+    does not depend on the query (``|x| << LABELLED_BITS | row << 1 | label``) is the bias
+    of one product with columns holding ``-2 x << LABELLED_BITS``: every value on the
+    way is an integer below 2^24, so float32 gives the keys exactly, and the int8
+    product's int32 ones take two numpy operations more.
 
     Args:
-        rows: the stored 0/1 rows (N, F), float32 (or the memory's float dtype).
+        rows: the stored 0/1 rows (N, F), float32 (or the memory's float dtype), at most
+            SMALL_ROWS of them, with at most MAX_ONES ones each.
+        labels: their 0/1 labels (N,).
         query_ones: the number of ones of every query, where the encoder fixes it (a
             one-hot per cell); the search then adds it in with the rows' own counts
             instead of counting each query's. None counts them.
     """
 
-    def __init__(self, rows: Tensor, query_ones: int | None = None) -> None:
+    def __init__(self, rows: Tensor, labels: Tensor, query_ones: int | None = None) -> None:
+        if query_ones is not None and query_ones + MAX_ONES >= _SMALL_KEY_LIMIT:
+            query_ones = None  # too many to fold into the keys exactly: counted for each query
         self.query_ones = query_ones
-        self.columns = _scaled(rows.T).contiguous()
-        self.row_keys = _row_keys(self._offsets(rows), 0)
-        self.row_key_array = self.row_keys.numpy() if self.row_keys.is_cpu else None
+        self.columns = rows.T.mul(float(-2 << LABELLED_BITS)).contiguous()
+        self.row_keys = self._row_keys(rows, labels, 0)
         self.int8_columns: Tensor | None = None
         if _int8_product_works(rows.device):
-            self.int8_columns = _as_int8(rows.T)
+            self.int8_columns = rows.T.mul(-2).to(torch.int8)
+            self.int8_row_keys = self.row_keys.to(torch.int32)
 
-    def _offsets(self, rows: Tensor) -> Tensor:
-        """|x| of each row (N,), plus |q| where every query has ``query_ones`` ones."""
+    def _row_keys(self, rows: Tensor, labels: Tensor, start: int) -> Tensor:
+        """The rows' parts of their keys, ``offset << LABELLED_BITS | row << 1 | label``, in the rows' dtype.
+
+        The offset is |x|, plus |q| where every query has ``query_ones`` ones.
+        """
+        if start + len(rows) > SMALL_ROWS:
+            raise ValueError(f"a SmallBinaryIndex holds at most {SMALL_ROWS} rows")
         ones = rows.sum(dim=1)
-        return ones if self.query_ones is None else ones.add_(self.query_ones)
+        if len(ones) and float(ones.max()) > MAX_ONES:
+            raise ValueError(f"rows with more than {MAX_ONES} ones are not held exactly")
+        if self.query_ones is not None:
+            ones = ones.add_(self.query_ones)
+        index = torch.arange(start, start + len(rows), device=rows.device)
+        low = (index << 1).add_(labels.to(device=rows.device, dtype=torch.int64))
+        return ones.mul_(1 << LABELLED_BITS).add_(low.to(rows.dtype))
 
     def __len__(self) -> int:
         return self.columns.shape[1]
 
-    def extend(self, rows: Tensor) -> None:
-        """Add stored rows (K, F) at the end in amortised O(len(rows))."""
-        start = len(self)
-        append_rows(self, "columns", _scaled(rows.T), dim=1)
-        append_rows(self, "row_keys", _row_keys(self._offsets(rows), start))
-        self.row_key_array = self.row_keys.numpy() if self.row_keys.is_cpu else None
+    def extend(self, rows: Tensor, labels: Tensor) -> None:
+        """Add stored rows (K, F) and their labels (K,) at the end in amortised O(len(rows))."""
+        row_keys = self._row_keys(rows, labels, len(self))
+        append_rows(self, "columns", rows.T.mul(float(-2 << LABELLED_BITS)), dim=1)
+        append_rows(self, "row_keys", row_keys)
         if self.int8_columns is not None:
-            append_rows(self, "int8_columns", _as_int8(rows.T), dim=1)
+            append_rows(self, "int8_columns", rows.T.mul(-2).to(torch.int8), dim=1)
+            append_rows(self, "int8_row_keys", row_keys.to(torch.int32))
+
+    def keys(self, queries: Tensor) -> Tensor | np.ndarray:
+        """The keys (B, N) of 0/1 queries (B, F) for every stored row, int32.
+
+        A numpy array for queries on the CPU, a tensor elsewhere (see :func:`in_numpy`).
+        """
+        on_cpu = in_numpy(queries)
+        if self.int8_columns is not None and queries.shape[0] >= INT8_BATCH:
+            keys = torch._int_mm(queries.to(torch.int8), self.int8_columns)  # -2 q.x
+            row_keys = self.int8_row_keys
+            if on_cpu:
+                keys, row_keys = keys.numpy(), row_keys.numpy()
+            keys <<= LABELLED_BITS
+            keys += row_keys
+            return keys
+        keys = torch.addmm(self.row_keys, queries, self.columns)  # exact integers, in float
+        return keys.numpy().astype(np.int32) if on_cpu else keys.to(torch.int32)
+
+    def labelled_neighbours(self, queries: Tensor, k: int) -> tuple[np.ndarray, np.ndarray]:
+        """The integer distances and the labels (B, k) of the k nearest rows of queries on the CPU.
+
+        What a vote needs, nearest first, read from the keys (int32 numpy arrays). This runs
+        on every environment step, where each Python call costs as much as the arithmetic
+        on a step's few keys: the float product's keys are made here rather than in
+        :meth:`keys`.
+        """
+        if self.int8_columns is not None and queries.shape[0] >= INT8_BATCH:
+            keys = self.keys(queries)
+        else:
+            keys = torch.addmm(self.row_keys, queries, self.columns).numpy().astype(np.int32)
+        keys = _smallest(keys, min(k, self.columns.shape[1]))
+        return self._distances(keys, queries), keys & 1
+
+    def _distances(self, keys: ArrayT, queries: Tensor) -> ArrayT:
+        distance = keys >> LABELLED_BITS
+        if self.query_ones is None:
+            distance += _ones(queries, distance)
+        return distance
 
     def _nearest(self, queries: Tensor, k: int) -> tuple[Tensor, Tensor] | tuple[np.ndarray, np.ndarray]:
-        if self.int8_columns is not None and queries.shape[0] >= INT8_BATCH:
-            products = torch._int_mm(queries.to(torch.int8), self.int8_columns)  # -2 q.x
-            keys = _keys(products, 1 << ROW_BITS, self.row_keys, self.row_key_array)
-        else:
-            keys = _keys(queries @ self.columns, 1, self.row_keys, self.row_key_array)
-        ones = None if self.query_ones is not None else queries
-        return _decoded(_smallest(keys, min(k, self.columns.shape[1])), ones)
+        keys = _smallest(self.keys(queries), min(k, self.columns.shape[1]))
+        distance, rows = self._distances(keys, queries), (keys >> 1) & (SMALL_ROWS - 1)
+        if isinstance(rows, np.ndarray):
+            return distance.astype(np.int64), rows.astype(np.int64)
+        return distance.long(), rows.long()
 
 
 def in_numpy(tensor: Tensor) -> bool:
@@ -238,34 +314,33 @@ def in_numpy(tensor: Tensor) -> bool:
     return tensor.is_cpu
 
 
-def _keys(products: Tensor, scale: int, row_keys: Tensor, row_key_array: np.ndarray | None) -> ArrayT:
-    """Search keys (B, N) of products with the stored rows: ``products * scale + row_keys``.
+def _ones(queries: Tensor, like: ArrayT) -> ArrayT:
+    """The number of ones of each query, (B, 1), as an array like ``like``."""
+    if isinstance(like, np.ndarray):
+        return queries.numpy().sum(1).astype(like.dtype)[:, None]
+    return queries.sum(1).to(like.dtype)[:, None]
 
-    The products and ``scale`` give -2 q.x << ROW_BITS, so that the keys hold each row's
-    distance (less the query's own ones where the index does not fix them) above its
-    index. On the CPU the keys, their ranking and decoding are numpy arrays: at a
-    step's few views torch's few microseconds per call would be most of the search's
-    time, and its top-k takes three times numpy's partition's (240 µs against 75 for
-    256 views of 128 keys).
 
-    Args:
-        products: (B, N) on the memory's device.
-        scale: what the products still need multiplying by.
-        row_keys: (N,) the rows' parts of the keys (:func:`_row_keys`).
-        row_key_array: their numpy view on the CPU (a view costs a microsecond each time).
+def _keys(distances: Tensor, rows: Tensor) -> ArrayT:
+    """BinaryIndex's search keys ``distance << ROW_BITS | row`` (int64), in numpy on the CPU.
+
+    At a step's few views torch's few microseconds per call would be most of the search's
+    time, and its top-k takes three times numpy's partition's (240 µs against 75 for 256
+    views of 128 keys).
     """
-    if not in_numpy(products):
-        return products.to(torch.int64).mul_(scale).add_(row_keys)
-    keys = products.numpy().astype(np.int64, copy=False)
-    if scale != 1:
-        keys *= scale
-    keys += row_keys.numpy() if row_key_array is None else row_key_array
+    keys = distances.to(torch.int64)
+    if in_numpy(keys):
+        keys, rows = keys.numpy(), rows.numpy()
+    keys <<= ROW_BITS
+    keys += rows
     return keys
 
 
 def _smallest(keys: ArrayT, k: int) -> ArrayT:
-    """The k smallest keys of each row (B, N), ascending; a numpy array is partitioned in place."""
+    """The k smallest keys of each row (B, N), ascending; a numpy array may be ranked in place."""
     if isinstance(keys, np.ndarray):
+        if keys.shape[1] * keys.itemsize <= SORT_BYTES:
+            return np.sort(keys, axis=1)[:, :k]
         if k < keys.shape[1]:
             keys.partition(k - 1, axis=1)
             keys = keys[:, :k]
@@ -274,45 +349,16 @@ def _smallest(keys: ArrayT, k: int) -> ArrayT:
     return torch.topk(keys, k, largest=False).values
 
 
-def _decoded(keys: ArrayT, ones: Tensor | None) -> tuple[ArrayT, ArrayT]:
-    """The integer distances and the row indices that search keys hold.
-
-    Args:
-        keys: the nearest keys (B, k), as :func:`_smallest` gives them.
-        ones: the queries (B, F) where the keys hold distances less their own ones, else None.
-    """
+def _decoded(keys: ArrayT, queries: Tensor) -> tuple[ArrayT, ArrayT]:
+    """The integer distances and the row indices that BinaryIndex's keys of ``queries`` hold."""
     distance, index = keys >> ROW_BITS, keys & ROW_MASK
-    if ones is not None and isinstance(distance, np.ndarray):
-        distance += ones.numpy().sum(1).astype(np.int64)[:, None]
-    elif ones is not None:
-        distance += ones.sum(1).long()[:, None]
-    return distance, index
+    return distance + _ones(queries, distance), index
 
 
 def _block_keys(popcounts: Tensor, start: int) -> Tensor:
     """Each row's part of its keys within its block: ``popcount << CHUNK_BITS | row % CHUNK``."""
     rows = torch.arange(start, start + len(popcounts), device=popcounts.device, dtype=torch.int32)
     return (popcounts.to(torch.int32) << CHUNK_BITS).add_(rows & (CHUNK - 1))
-
-
-def _row_keys(offsets: Tensor, start: int) -> Tensor:
-    """Each row's part of its search keys: its distance offset and its index, ``offset << ROW_BITS | row``."""
-    rows = torch.arange(start, start + len(offsets), device=offsets.device)
-    return (offsets.to(torch.int64) << ROW_BITS).add_(rows)
-
-
-def _scaled(columns: Tensor) -> Tensor:
-    """0/1 columns times -2 << ROW_BITS, so that the product with a query is its part of the keys.
-
-    Exact in float32: every product and partial sum is a multiple of 2^33 by an integer
-    below 2^24.
-    """
-    return columns * float(-2 << ROW_BITS)
-
-
-def _as_int8(columns: Tensor) -> Tensor:
-    """The int8 copy of 0/1 columns, holding -2 x, so that the product with a query gives -2 q.x."""
-    return columns.mul(-2).to(torch.int8)
 
 
 @functools.cache
@@ -344,8 +390,8 @@ class BinaryIndex(_KeyedIndex):
         if features.numel() and not bool(((features == 0) | (features == 1)).all()):
             raise ValueError("a BinaryIndex stores 0/1 features only")
         popcounts = features.sum(dim=1).to(torch.int32)
-        if len(popcounts) and int(popcounts.max()) > _BF16_EXACT:
-            raise ValueError(f"rows with more than {_BF16_EXACT} ones are not exact in bfloat16")
+        if len(popcounts) and int(popcounts.max()) > MAX_ONES:
+            raise ValueError(f"rows with more than {MAX_ONES} ones are not exact in bfloat16")
         return cls(pack_bits(features), popcounts)
 
     def __len__(self) -> int:
@@ -383,5 +429,4 @@ class BinaryIndex(_KeyedIndex):
         kept = torch.tensor([b.shape[1] for b in best], device=block.device)
         first = torch.tensor(starts, device=block.device).repeat_interleave(kept)
         row = (block & (CHUNK - 1)).long().add_(first)
-        keys = _keys((block >> CHUNK_BITS).long(), 1 << ROW_BITS, row, None)
-        return _decoded(_smallest(keys, k), queries)
+        return _decoded(_smallest(_keys(block >> CHUNK_BITS, row), k), queries)

@@ -55,25 +55,26 @@ def test_an_append_extends_the_cached_index_instead_of_rebuilding_it(phobia):
     memory = fir_memory.create("knn")
     memory.write(data)
     memory.fear(heldout.obs[:1])
-    _, index, copy = memory._index
+    _, index, small = memory._indexes
     memory.append(heldout.obs[:3], heldout.labels[:3])
-    stamp, index_after, copy_after = memory._index
-    assert index_after is index and copy_after is copy  # extended in place
-    assert len(index) == len(copy) == len(data) + 3 and stamp == memory._stamp()
+    indexes = memory._indexes
+    assert indexes.index is index and indexes.small is small  # extended in place
+    assert len(index) == len(small) == len(data) + 3 and memory._current_indexes() is indexes
     assert memory.packed.data_ptr() == memory.__dict__["_growables"]["packed"].data.data_ptr()
-    # The stamp changed although the storage did not move: the length is part of it.
+    # The storage did not move, but the stored tensors are new views: the search follows them.
     pointer = memory.packed.data_ptr()
     memory.append(heldout.obs[3:4], heldout.labels[3:4])
-    assert memory.packed.data_ptr() == pointer and memory._index[0] != stamp
+    assert memory.packed.data_ptr() == pointer and memory._indexes.stored[0] is memory.packed
+    assert indexes.stored[0] is not memory.packed
 
 
 def test_an_index_not_cached_is_rebuilt_for_the_grown_rows(phobia):
     data, heldout = phobia
     memory = fir_memory.create("knn", focus_sigma=1.0)
     memory.write(data)
-    memory._index = None
+    memory._indexes = None
     memory.append(heldout.obs[:5], heldout.labels[:5])
-    assert memory._index is None
+    assert memory._indexes is None
     whole = fir_memory.create("knn", focus_sigma=1.0)
     whole.write(PhobiaDataset(np.concatenate([data.obs, heldout.obs[:5]]),
                               np.concatenate([data.labels, heldout.labels[:5]])))  # fmt: skip
@@ -88,11 +89,11 @@ def test_growing_past_the_float_copy_drops_it_and_stays_exact():
     memory = fir_memory.create("knn", kernel="uniform")
     memory.write(PhobiaDataset(views[: SMALL - 2], labels[: SMALL - 2]))
     memory.fear(queries[:1])
-    assert memory._index[2] is not None  # small: a float copy for small batches
+    assert memory._indexes.small is not None  # small: a float copy for small batches
     memory.append(views[SMALL - 2 : SMALL], labels[SMALL - 2 : SMALL])
-    assert memory._index[2] is not None and len(memory._index[2]) == SMALL
+    assert memory._indexes.small is not None and len(memory._indexes.small) == SMALL
     memory.append(views[SMALL:], labels[SMALL:])
-    assert memory._index[2] is None  # past SMALL rows, searched bit-packed only
+    assert memory._indexes.small is None  # past SMALL rows, searched bit-packed only
     whole = fir_memory.create("knn", kernel="uniform")
     whole.write(PhobiaDataset(views, labels))
     assert np.array_equal(memory.fear(queries), whole.fear(queries))

@@ -160,17 +160,47 @@ def test_binary_searches_rank_ties_in_stored_order_also_after_an_extend(rows, ba
         queries = torch.zeros(batch, 12).scatter_(1, hot, 1.0)
     else:
         queries = (torch.rand(batch, 12, generator=generator) < 0.2).float()
+    labels = torch.randint(0, 2, (rows,), generator=generator)
     brute = ((queries[:, None, :] - stored[None, :, :]) ** 2).sum(-1)
     expected = torch.sort(brute, dim=1, stable=True)
-    small = search.SmallBinaryIndex(stored[:50], 3 if fixed_ones else None)
-    small.extend(stored[50:])
+    ones = 3 if fixed_ones else None
+    small = search.SmallBinaryIndex(stored[:50], labels[:50], ones)
+    small.extend(stored[50:], labels[50:])
     packed = search.BinaryIndex.from_features(stored)
     grown = search.BinaryIndex.from_features(stored[:50])
     grown.extend(packed.packed, packed.popcounts)
-    indexes = [search.SmallBinaryIndex(stored, 3 if fixed_ones else None), small, packed, grown]
+    indexes = [search.SmallBinaryIndex(stored, labels, ones), small, packed, grown]
     for index in indexes:
         distance, order = index.search(queries, 7)
         assert torch.equal(distance, expected.values[:, :7]) and torch.equal(order, expected.indices[:, :7])
+    for index in indexes[:2]:  # the small index's keys hold each row's label as well
+        _, got = index.labelled_neighbours(queries, 7)
+        assert np.array_equal(got, labels.numpy()[expected.indices[:, :7]])
+
+
+@pytest.mark.parametrize("query_ones", [767, 768])  # the most folded into the keys, and one more
+@pytest.mark.parametrize("batch", [4, 40])  # float32 and int8 products
+def test_the_small_index_is_exact_up_to_its_largest_keys(query_ones, batch):
+    # 8,192 rows of 256 ones and queries of 767 ones make keys up to 2^24 - 1, the largest
+    # float32 holds exactly; with 768 ones a query's count is no longer folded into the keys.
+    from fir_memory_knn import search
+
+    generator = torch.Generator().manual_seed(query_ones + batch)
+    width = 1100
+    stored = torch.zeros(search.SMALL_ROWS, width)
+    stored.scatter_(1, torch.rand(search.SMALL_ROWS, width, generator=generator).argsort(1)[:, :256], 1.0)
+    queries = torch.zeros(batch, width)
+    queries.scatter_(1, torch.rand(batch, width, generator=generator).argsort(1)[:, :query_ones], 1.0)
+    labels = torch.randint(0, 2, (search.SMALL_ROWS,), generator=generator)
+    index = search.SmallBinaryIndex(stored, labels, query_ones)
+    assert (index.query_ones is None) == (query_ones == 768)
+    expected = torch.sort(torch.cdist(queries, stored).square().round(), dim=1, stable=True)
+    distance, rows = index.search(queries, 5)
+    assert torch.equal(distance, expected.values[:, :5]) and torch.equal(rows, expected.indices[:, :5])
+    with pytest.raises(ValueError, match="at most 8192 rows"):
+        index.extend(stored[:1], labels[:1])
+    with pytest.raises(ValueError, match="more than 256 ones"):
+        search.SmallBinaryIndex(torch.ones(2, 300), torch.zeros(2))
 
 
 def test_the_small_index_searches_as_well_without_int8_products(monkeypatch):
@@ -180,9 +210,10 @@ def test_the_small_index_searches_as_well_without_int8_products(monkeypatch):
     generator = torch.Generator().manual_seed(3)
     stored = (torch.rand(300, 12, generator=generator) < 0.2).float()
     queries = (torch.rand(64, 12, generator=generator) < 0.2).float()
-    with_int8 = search.SmallBinaryIndex(stored)
+    labels = torch.randint(0, 2, (300,), generator=generator)
+    with_int8 = search.SmallBinaryIndex(stored, labels)
     monkeypatch.setattr(search, "_int8_product_works", lambda device: False)
-    without = search.SmallBinaryIndex(stored)
+    without = search.SmallBinaryIndex(stored, labels)
     assert without.int8_columns is None
     for got, want in zip(without.search(queries, 5), with_int8.search(queries, 5), strict=True):
         assert torch.equal(got, want)
@@ -296,3 +327,22 @@ def test_the_torch_search_of_other_devices_finds_what_the_numpy_search_finds(pho
         neighbours, fear = memory.neighbours(features), memory.score(features)
     assert all(torch.equal(a, b) for a, b in zip(neighbours, expected_neighbours, strict=True))
     torch.testing.assert_close(fear, expected_fear, rtol=1e-6, atol=1e-7)
+
+
+def test_loading_a_state_of_the_same_size_in_place_serves_the_loaded_examples(phobia):
+    # load_state_dict copies into buffers of the same size in place: the search structures
+    # (unpacked rows and labels) built for the old contents must not serve the new ones.
+    data, heldout = phobia
+    loaded = fir_memory.create("knn")
+    loaded.fit(data, heldout=heldout)
+    other = fir_memory.create("knn")
+    other.fit(data, heldout=heldout)
+    rng = np.random.default_rng(0)
+    other.write(PhobiaDataset(data.obs[rng.permutation(len(data))], 1 - data.labels))
+    for memory in (loaded, other):
+        memory.fear_cache.capacity = 0
+    views = heldout.obs[:64]
+    assert not np.array_equal(loaded.fear(views), other.fear(views))  # the search is built and cached
+    loaded.load_state_dict(other.state_dict())
+    assert np.array_equal(loaded.fear(views), other.fear(views))
+    assert np.array_equal(loaded.fear(views[:1]), other.fear(views[:1]))
