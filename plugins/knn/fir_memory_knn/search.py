@@ -212,8 +212,8 @@ class SmallBinaryIndex(_KeyedIndex):
     Each row's key is ``distance << LABELLED_BITS | row << 1 | label``. Its part that
     does not depend on the query (``|x| << LABELLED_BITS | row << 1 | label``) is the bias
     of one product with columns holding ``-2 x << LABELLED_BITS``: every value on the
-    way is an integer below 2^24, so float32 gives the keys exactly, and the int8
-    product's int32 ones take two numpy operations more.
+    way is an integer below 2^24, so float32 gives the keys exactly. The int8 product
+    gives -2 q.x in int32, which a shift and an add of the same parts turn into the keys.
 
     Args:
         rows: the stored 0/1 rows (N, F), float32 (or the memory's float dtype), at most
@@ -321,7 +321,7 @@ def _ones(queries: Tensor, like: ArrayT) -> ArrayT:
     return queries.sum(1).to(like.dtype)[:, None]
 
 
-def _keys(distances: Tensor, rows: Tensor) -> ArrayT:
+def _binary_keys(distances: Tensor, rows: Tensor) -> ArrayT:
     """BinaryIndex's search keys ``distance << ROW_BITS | row`` (int64), in numpy on the CPU.
 
     At a step's few views torch's few microseconds per call would be most of the search's
@@ -429,4 +429,4 @@ class BinaryIndex(_KeyedIndex):
         kept = torch.tensor([b.shape[1] for b in best], device=block.device)
         first = torch.tensor(starts, device=block.device).repeat_interleave(kept)
         row = (block & (CHUNK - 1)).long().add_(first)
-        return _decoded(_smallest(_keys(block >> CHUNK_BITS, row), k), queries)
+        return _decoded(_smallest(_binary_keys(block >> CHUNK_BITS, row), k), queries)
