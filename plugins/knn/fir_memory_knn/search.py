@@ -228,11 +228,11 @@ class SmallBinaryIndex(_KeyedIndex):
         if query_ones is not None and query_ones + MAX_ONES >= _SMALL_KEY_LIMIT:
             query_ones = None  # too many to fold into the keys exactly: counted for each query
         self.query_ones = query_ones
-        self.columns = rows.T.mul(float(-2 << LABELLED_BITS)).contiguous()
+        self.columns = _scaled_columns(rows)
         self.row_keys = self._row_keys(rows, labels, 0)
         self.int8_columns: Tensor | None = None
         if _int8_product_works(rows.device):
-            self.int8_columns = rows.T.mul(-2).to(torch.int8)
+            self.int8_columns = _int8_columns(rows)
             self.int8_row_keys = self.row_keys.to(torch.int32)
 
     def _row_keys(self, rows: Tensor, labels: Tensor, start: int) -> Tensor:
@@ -257,10 +257,10 @@ class SmallBinaryIndex(_KeyedIndex):
     def extend(self, rows: Tensor, labels: Tensor) -> None:
         """Add stored rows (K, F) and their labels (K,) at the end in amortised O(len(rows))."""
         row_keys = self._row_keys(rows, labels, len(self))
-        append_rows(self, "columns", rows.T.mul(float(-2 << LABELLED_BITS)), dim=1)
+        append_rows(self, "columns", _scaled_columns(rows), dim=1)
         append_rows(self, "row_keys", row_keys)
         if self.int8_columns is not None:
-            append_rows(self, "int8_columns", rows.T.mul(-2).to(torch.int8), dim=1)
+            append_rows(self, "int8_columns", _int8_columns(rows), dim=1)
             append_rows(self, "int8_row_keys", row_keys.to(torch.int32))
 
     def keys(self, queries: Tensor) -> Tensor | np.ndarray:
@@ -307,6 +307,16 @@ class SmallBinaryIndex(_KeyedIndex):
         if isinstance(rows, np.ndarray):
             return distance.astype(np.int64), rows.astype(np.int64)
         return distance.long(), rows.long()
+
+
+def _scaled_columns(rows: Tensor) -> Tensor:
+    """0/1 rows (N, F) as columns (F, N) holding ``-2 x << LABELLED_BITS``, the product's part of the keys."""
+    return rows.T.mul(float(-2 << LABELLED_BITS)).contiguous()
+
+
+def _int8_columns(rows: Tensor) -> Tensor:
+    """0/1 rows (N, F) as int8 columns (F, N) holding -2 x: a query's product with them is -2 q.x."""
+    return rows.T.mul(-2).to(torch.int8)
 
 
 def in_numpy(tensor: Tensor) -> bool:
