@@ -219,6 +219,7 @@ class KNNMemory(FearMemory[KNNConfig]):
         return built.index
 
     def _stored(self) -> tuple[Tensor, Tensor, Tensor]:
+        """The stored tensors that the search indexes are built for: packed, keys, values."""
         buffers = self._buffers
         return buffers["packed"], buffers["keys"], buffers["values"]
 
@@ -226,9 +227,9 @@ class KNNMemory(FearMemory[KNNConfig]):
         """The cached search indexes, if they were built for the examples stored now.
 
         Writes, appends (each gives a new view of the grown storage) and loads into
-        resized buffers replace the stored tensors, so a cached search built for other
-        tensors is out of date; loads into buffers of the same size, which change them
-        in place, drop it. (The buffers are read from their dict: nn.Module's attribute
+        resized buffers replace the stored tensors, so indexes built for other tensors
+        are out of date; loads into buffers of the same size, which change them in
+        place, drop the indexes. (The buffers are read from their dict: nn.Module's attribute
         lookup costs more than the check at every step.)
         """
         built = self._indexes
