@@ -14,10 +14,13 @@ DATA = Path(__file__).parent / "data" / "checkpoints-v2"
 EXPECTED = json.loads((DATA / "fear.json").read_text())["fear"]
 BACKENDS = {"knn": "knn", "knn-vector": "knn", "knn-vector-raw": "knn", "hopfield": "hopfield"}
 BACKENDS |= {"nam": "nam", "ntm": "ntm", "oracle": "oracle"}
-TOLERANCE = {"ntm": 5e-7, "knn": 5e-7}
-"""Fear that may differ from the recorded one by float32 rounding: the NTM reads and the
-binary kNN votes through numpy on the CPU now, the recorded fear came from torch (see the
-plugins' CHANGELOGs)."""
+ATOL = 1e-6
+"""How far the fear may be from the recorded one: float32 rounding, a few ulps of values in
+[0, 1] (one ulp below 1 is 6e-8). The recorded fear was computed on one CPU; others round
+float32 sums otherwise (AVX2 against AVX-512 kernels: the Hopfield fear differs by 2.4e-7 on
+an AMD EPYC), the NTM reads and the binary kNN votes go through numpy on the CPU now where the
+recorded fear came from torch (see the plugins' CHANGELOGs). A real change of a backend's
+arithmetic or of the checkpoint format moves the fear by far more."""
 TIES_RANKED_SINCE = {"knn"}
 """Memories whose neighbours at an equal distance are ranked otherwise than when the fear was
 recorded (the earlier-stored first now): their fear may differ where the k-th and the next
@@ -43,7 +46,7 @@ def test_an_old_checkpoint_loads_and_gives_the_same_fear(name, probes):
         tied = distance[:, k - 1] == distance[:, k]
         assert 0 < tied.sum() < len(tied)
         fear, expected = fear[~tied], expected[~tied]
-    np.testing.assert_allclose(fear, expected, rtol=0, atol=TOLERANCE.get(name, 0))
+    np.testing.assert_allclose(fear, expected, rtol=0, atol=ATOL)
 
 
 def test_an_old_raw_vector_checkpoint_says_so_in_its_config():
