@@ -4,7 +4,9 @@ Hypothesis drives the four doors through which outside data enters the library:
 ``FearMemory.fear`` (observations), ``PhobiaDataset.load`` (``.npz`` files),
 ``fir_memory.load`` (checkpoints) and the backend spec parser (with ``create``).
 Nothing else may escape: no ``IndexError``, ``TypeError``, ``RecursionError`` or
-numpy ``ValueError``, and no result outside its contract.
+numpy ``ValueError``, and no result outside its contract. A FirMemoryError is an
+acceptable outcome only for input that is not valid: a valid observation must be scored
+and an intact checkpoint must load, so that a door which refuses everything fails here.
 """
 
 from __future__ import annotations
@@ -21,7 +23,7 @@ import numpy as np
 import pytest
 import safetensors.torch
 import torch
-from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import HealthCheck, assume, example, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
@@ -102,21 +104,110 @@ def _valid_fear(fear, obs):
         return
     assert isinstance(fear, np.ndarray) and fear.dtype == np.float32 and fear.ndim == 1
     assert np.all((fear >= 0.0) & (fear <= 1.0))
+    if obs is not None:
+        assert len(fear) == len(obs)
+
+
+CODE_LIMITS = (11, 6, 3)  # MiniGrid's object, colour and state codes
+VIEW_DTYPES = [np.uint8, np.int8, np.int16, np.int32, np.int64, np.uint16, np.uint32]
+VECTOR_DTYPES = [np.int8, np.int16, np.int32, np.int64, np.uint8, np.float16, np.float32, np.float64]
+
+
+def _is_valid(obs, which) -> bool:
+    """Whether obs is an observation the memory must score (a deliberately narrow notion).
+
+    MiniGrid memories: integer codes (uint8, signed, or unsigned up to 32 bits), shape
+    (7, 7, 3) or (B, 7, 7, 3), every channel within its code range. The vector memory: real
+    numbers of shape (5,) or (B, 5), finite in float32. As an array, a tensor or a regular
+    nested list.
+    """
+    if isinstance(obs, torch.Tensor):
+        obs = obs.numpy()
+    elif isinstance(obs, list):
+        try:
+            obs = np.asarray(obs)
+        except ValueError:
+            return False
+    if not isinstance(obs, np.ndarray):
+        return False
+    if which == "vector":
+        if obs.dtype not in VECTOR_DTYPES or obs.ndim not in (1, 2) or obs.shape[-1] != 5:
+            return False
+        with np.errstate(over="ignore"):
+            return bool(np.isfinite(obs.astype(np.float32)).all())
+    if obs.dtype not in VIEW_DTYPES or obs.ndim not in (3, 4) or obs.shape[-3:] != (7, 7, 3):
+        return False
+    return all(((obs[..., c] >= 0) & (obs[..., c] < CODE_LIMITS[c])).all() for c in range(3))
+
+
+def _fear(memory, obs, which):
+    """The fear of obs: valid observations must be scored, others may give a FirMemoryError."""
+    if _is_valid(obs, which):
+        return memory.fear(obs)  # no exception is an acceptable outcome here
+    try:
+        return memory.fear(obs)
+    except FirMemoryError:
+        return None
+
+
+@st.composite
+def valid_observations(draw, which):
+    """Observations that _is_valid accepts, as arrays, tensors or nested lists."""
+    if which == "vector":
+        dtype = np.dtype(draw(st.sampled_from(VECTOR_DTYPES)))
+        shape = draw(st.one_of(st.just((5,)), st.tuples(st.integers(0, 4), st.just(5))))
+        if dtype.kind == "f":
+            elements = st.floats(-1e4, 1e4, width=min(32, dtype.itemsize * 8))
+        else:
+            elements = hnp.from_dtype(dtype)
+        obs = draw(hnp.arrays(dtype, shape, elements=elements))
+    else:
+        dtype = np.dtype(draw(st.sampled_from(VIEW_DTYPES)))
+        shape = draw(
+            st.one_of(st.just((7, 7, 3)), st.tuples(st.integers(0, 4), st.just(7), st.just(7), st.just(3)))
+        )
+        channels = [
+            draw(hnp.arrays(dtype, shape[:-1], elements=st.integers(0, limit - 1))) for limit in CODE_LIMITS
+        ]
+        obs = np.stack(channels, axis=-1)
+    form = draw(st.sampled_from(["array", "tensor", "list"]))
+    if form == "tensor":
+        return torch.from_numpy(obs)
+    if form == "list" and obs.size:  # an empty batch as a list ([]) has lost its shape
+        return obs.tolist()
+    return obs
+
+
+WALLED_VIEW = np.zeros((7, 7, 3), dtype=np.uint8)
+WALLED_VIEW[..., 0] = 2  # walls everywhere
 
 
 @SETTINGS
 @given(obs=observations, which=st.sampled_from(["knn", "hopfield", "vector"]), as_tensor=st.booleans())
+@example(obs=WALLED_VIEW, which="knn", as_tensor=False)
+@example(obs=np.stack([WALLED_VIEW, np.ones_like(WALLED_VIEW)]), which="hopfield", as_tensor=True)
+@example(obs=np.linspace(-1, 1, 10).reshape(2, 5), which="vector", as_tensor=False)
 def test_fear_gives_valid_fear_or_a_firmemoryerror(memories, obs, which, as_tensor):
     if as_tensor and isinstance(obs, np.ndarray):
         try:
             obs = torch.from_numpy(obs)
         except TypeError:
             pass  # a dtype torch does not take: keep the array
-    try:
-        fear = memories[which].fear(obs)
-    except FirMemoryError:
-        return
-    _valid_fear(fear, obs)
+    fear = _fear(memories[which], obs, which)
+    if fear is not None:
+        _valid_fear(fear, None)
+
+
+@SETTINGS
+@given(data=st.data(), which=st.sampled_from(["knn", "hopfield", "vector"]))
+def test_fear_of_valid_observations_is_valid_fear(memories, data, which):
+    obs = data.draw(valid_observations(which))
+    assert _is_valid(obs, which)
+    fear = memories[which].fear(obs)  # raising on a valid observation fails the test
+    single = np.ndim(obs) == (1 if which == "vector" else 3)
+    if single:
+        assert isinstance(fear, float)
+    _valid_fear(fear, None if single else obs)
 
 
 @pytest.mark.parametrize(
@@ -209,7 +300,9 @@ def _split(raw):
 def checkpoints(draw, saved):
     """Bytes of a checkpoint, damaged at random or with header fields set to generated JSON."""
     raw = saved[draw(st.sampled_from(sorted(saved)))]
-    how = draw(st.sampled_from(["flip", "truncate", "header", "config"]))
+    how = draw(st.sampled_from(["intact", "flip", "truncate", "header", "config"]))
+    if how == "intact":
+        return raw
     if how == "flip":
         data = bytearray(raw)
         for _ in range(draw(st.integers(1, 4))):
@@ -237,15 +330,21 @@ def test_load_gives_a_working_memory_or_a_firmemoryerror(tmp_path, saved, data):
     raw = data.draw(checkpoints(saved))
     path = tmp_path / "memory.safetensors"
     path.write_bytes(raw)
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")  # format 1 loads with a warning
-            memory = fir_memory.load(path)
-    except FirMemoryError:
-        return
+    if raw in saved.values():  # an intact checkpoint must load, and its memory must give fear
+        memory = fir_memory.load(path)
+        assert memory.fitted
+    else:
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")  # format 1 loads with a warning
+                memory = fir_memory.load(path)
+        except FirMemoryError:
+            return
     assert isinstance(memory, fir_memory.FearMemory)
     if memory.fitted and memory.config.encoder == "minigrid":
         _valid_fear(memory.fear(np.zeros((2, 7, 7, 3), dtype=np.uint8)), None)
+    elif memory.fitted and memory.config.encoder == "vector" and memory.encoder.feature_dim == 5:
+        _valid_fear(memory.fear(np.zeros((2, 5), dtype=np.float32)), None)
 
 
 # -- the spec parser -----------------------------------------------------------------------------
