@@ -39,9 +39,9 @@ from torch import nn
 import fir_memory
 from fir_eval.envs import make_env as make_training_env
 from fir_eval.policy import MinigridFeaturesExtractor
-from fir_memory.gym_vector import GymVecFearReward
 from fir_memory.registry import backend_names
-from fir_memory.reward import FearReward
+from fir_memory.wrappers.env import FearReward
+from fir_memory.wrappers.vector import FearReward as GymVecFearReward
 
 from .conftest import record, training_overhead
 

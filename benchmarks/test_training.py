@@ -31,7 +31,7 @@ import fir_memory
 from fir_eval.envs import make_training_venv
 from fir_eval.policy import MinigridFeaturesExtractor
 from fir_memory.registry import backend_names
-from fir_memory.vec_reward import VecFearReward
+from fir_memory.wrappers.sb3 import FearReward as VecFearReward
 
 from .conftest import record, training_overhead
 

@@ -37,8 +37,8 @@ from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 
 import fir_memory
 from fir_memory import PhobiaDataset
-from fir_memory.reward import check_gamma
-from fir_memory.vec_reward import VecFearReward
+from fir_memory.forms import check_gamma
+from fir_memory.wrappers.sb3 import FearReward as VecFearReward
 
 ENV_ID = "InvertedPendulum-v5"
 RADIUS = 3

@@ -1,99 +1,11 @@
-"""The safe-RL baseline: a Lagrangian price on real hazard contacts (PPO-Lag style).
+"""Deprecated old path: its names moved (kept for one release; each import warns with the new path)."""
 
-The agent is paid ``r - lambda * c`` for each step, ``c = info["cost"]`` (1 on a
-hazard contact, the :class:`~fir_memory.hazards.HazardMonitor` convention), and
-``lambda`` follows dual ascent on the mean episode cost against a budget, as in
-Safety Gym's and OmniSafe's Lagrangian PPO:
+from fir_memory._moved import moved_names
 
-    lambda <- max(0, lambda + lr * (mean episode cost - budget))
-
-once every ``update_every`` environment steps (set it to the algorithm's rollout
-size, ``n_steps * n_envs`` for PPO, so lambda moves once per update). Unlike
-fear, it learns only from the agent's own contacts: it is what fear is meant to
-spare the agent. This is the reward-shaping form of the Lagrangian method (one
-critic on the shaped reward), not a separate cost critic.
-"""
-
-from __future__ import annotations
-
-from dataclasses import dataclass
-
-import numpy as np
-
-from fir_memory.errors import ConfigError
-from fir_memory.settings import Settings, require
-from fir_memory.vec_signal import VecEnv, VecEnvObs, VecEnvStepReturn, VecEnvWrapper
-
-
-@dataclass(frozen=True)
-class LagrangianSettings(Settings):
-    """The dual ascent of the Lagrange multiplier."""
-
-    budget: float = 0.05
-    """Allowed mean cost per episode (here: the share of episodes ending in a contact)."""
-    lr: float = 0.05
-    """Step size of the dual ascent on lambda."""
-    initial: float = 0.0
-    """Lambda at the start."""
-    max_lambda: float = 100.0
-    """Cap on lambda, so that one bad phase cannot make the task's reward irrelevant forever."""
-
-    def validate(self) -> None:
-        for name in ("budget", "lr", "initial", "max_lambda"):
-            require(self, name, getattr(self, name) >= 0, "a number >= 0")
-
-
-class VecLagrangianCost(VecEnvWrapper):
-    """Subtracts ``lambda * info["cost"]`` from every reward; lambda follows dual ascent.
-
-    ``info`` gains ``lagrangian_penalty`` (also added to ``intrinsic_reward``) and
-    ``lagrange_multiplier``. ``history`` records lambda after each update.
-
-    Args:
-        venv: a vector env whose infos carry ``cost`` (e.g. envs wrapped in HazardMonitor).
-        settings: the :class:`LagrangianSettings`.
-        update_every: environment steps between updates of lambda.
-    """
-
-    def __init__(
-        self, venv: VecEnv, settings: LagrangianSettings | None = None, *, update_every: int
-    ) -> None:
-        super().__init__(venv)
-        if not isinstance(update_every, int) or update_every < 1:
-            raise ConfigError(
-                f"update_every must be a positive integer, got {update_every!r}", field="update_every"
-            )
-        self.settings = settings or LagrangianSettings()
-        self.update_every = update_every
-        self.multiplier = float(self.settings.initial)
-        self.steps = 0
-        self.history: list[tuple[int, float]] = []
-        self._episode_cost = np.zeros(self.num_envs)
-        self._finished: list[float] = []
-
-    def reset(self) -> VecEnvObs:
-        return self.venv.reset()
-
-    def step_wait(self) -> VecEnvStepReturn:
-        obs, rewards, dones, infos = self.venv.step_wait()
-        costs = np.fromiter((info.get("cost", 0.0) for info in infos), float, self.num_envs)
-        penalty = -self.multiplier * costs
-        self._episode_cost += costs
-        for index in np.flatnonzero(dones):
-            self._finished.append(float(self._episode_cost[index]))
-            self._episode_cost[index] = 0.0
-        for info, value in zip(infos, penalty.tolist(), strict=True):
-            info["lagrangian_penalty"], info["lagrange_multiplier"] = value, self.multiplier
-            info["intrinsic_reward"] = info.get("intrinsic_reward", 0.0) + value
-        before = self.steps // self.update_every
-        self.steps += self.num_envs
-        if self.steps // self.update_every > before and self._finished:
-            self._update()
-        return obs, (rewards + penalty).astype(np.float32), dones, infos
-
-    def _update(self) -> None:
-        mean_cost = float(np.mean(self._finished))
-        self._finished = []
-        stepped = self.multiplier + self.settings.lr * (mean_cost - self.settings.budget)
-        self.multiplier = float(min(max(0.0, stepped), self.settings.max_lambda))
-        self.history.append((self.steps, self.multiplier))
+__getattr__ = moved_names(
+    __name__,
+    {
+        "LagrangianSettings": "fir_memory.forms.lagrangian:LagrangianSettings",
+        "VecLagrangianCost": "fir_memory.wrappers.sb3:FearLagrangian",
+    },
+)

@@ -20,17 +20,19 @@ import torch
 
 import fir_memory
 from fir_memory import errors, metrics
+from fir_memory.forms.gamma import agent_gamma
 from fir_memory.growable import Growable
-from fir_memory.minigrid_codes import hazard_names
-from fir_memory.reward import agent_gamma
-from fir_memory.signal import FearSignal, check_fitted
+from fir_memory.minigrid.codes import hazard_names
+from fir_memory.wrappers.common import check_fitted
+from fir_memory.wrappers.env import FearSignal
 
 CORE = Path(fir_memory.__file__).parent
 
 ALLOWED_BUILTIN_RAISES = {
     ("checkpoint.py", "ValueError"),  # in the JSON parser's hook, caught and made a CheckpointError
-    ("reward.py", "AttributeError"),  # the protocol of a module __getattr__
-    ("vec_signal.py", "ImportError"),  # stable-baselines3 missing: the ordinary signal of a missing extra
+    ("_moved.py", "AttributeError"),  # the protocol of a module __getattr__
+    ("grammar.py", "ValueError"),  # inside parse_window's own try, caught and made a ConfigError
+    ("sb3.py", "ImportError"),  # stable-baselines3 missing: the ordinary signal of a missing extra
 }
 
 
@@ -104,7 +106,7 @@ def test_the_vector_signal_refuses_a_step_before_reset_and_an_env_without_termin
     from minigrid.wrappers import ImgObsWrapper
     from stable_baselines3.common.vec_env import DummyVecEnv, VecEnvWrapper
 
-    from fir_memory.vec_signal import VecFearSignal
+    from fir_memory.wrappers.sb3 import FearSignal as VecFearSignal
 
     venv = DummyVecEnv([lambda: ImgObsWrapper(gym.make("MiniGrid-Empty-5x5-v0", max_steps=2))])
     signal = VecFearSignal(venv, constant_memory(0.5))

@@ -7,11 +7,12 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 
 import fir_memory
 from fir_memory import ConfigError, FirMemoryError
-from fir_memory.experience import ExperienceRecorder, ExperienceSettings, FearExperience, default_failure
-from fir_memory.hazards import HazardMonitor
-from fir_memory.shield import FearShield, ShieldCost
-from fir_memory.vec_experience import VecFearExperience
-from fir_memory.vec_reward import VecFearReward
+from fir_memory.forms import ExperienceSettings, ShieldCost, default_failure
+from fir_memory.forms.experience import ExperienceRecorder
+from fir_memory.minigrid.hazards import HazardMonitor
+from fir_memory.wrappers.env import FearExperience, FearShield
+from fir_memory.wrappers.sb3 import FearExperience as VecFearExperience
+from fir_memory.wrappers.sb3 import FearReward as VecFearReward
 
 from .conftest import ConstantConfig, ConstantMemory, LavaCorner
 
@@ -115,7 +116,7 @@ def test_a_knn_memory_learns_the_lava_from_one_death_in_a_vector_env():
     memory = fir_memory.create("knn", focus_sigma=1.0)
     memory.clear()  # experience alone: no phobia examples
     venv = DummyVecEnv([lambda: ImgObsWrapper(HazardMonitor(LavaCorner()))] * 2)
-    venv = VecFearReward(VecFearExperience(fir_memory.vec_signal.VecFearSignal(venv, memory)), scale=0.01)
+    venv = VecFearReward(VecFearExperience(fir_memory.wrappers.sb3.FearSignal(venv, memory)), scale=0.01)
     obs = venv.reset()
     assert memory.fear(obs).tolist() == [0.0, 0.0]
     venv.step(np.array([RIGHT, RIGHT]))  # safe steps, far from nothing yet

@@ -10,15 +10,11 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.env_util import make_vec_env
 
 import fir_memory
-from fir_memory.gym_vector import GymVecFearReward
-from fir_memory.reward import (
-    DeathPriceWarning,
-    FearReward,
-    GammaMismatchWarning,
-    VecFearReward,
-    agent_gamma,
-    check_gamma,
-)
+from fir_memory.forms import DeathPriceWarning, GammaMismatchWarning, check_gamma
+from fir_memory.forms.gamma import agent_gamma
+from fir_memory.wrappers.env import FearReward
+from fir_memory.wrappers.sb3 import FearReward as VecFearReward
+from fir_memory.wrappers.vector import FearReward as GymVecFearReward
 
 
 @pytest.fixture

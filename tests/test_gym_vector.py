@@ -8,11 +8,12 @@ from minigrid.wrappers import ImgObsWrapper
 
 import fir_memory
 from fir_memory import ConfigError, FirMemoryError
-from fir_memory.gym_vector import GymVecFearReward, GymVecFearShield, GymVecFearSignal, autoreset_mode
-from fir_memory.reward import FearReward
-from fir_memory.schedule import FearSchedule
-from fir_memory.shield import FearShield, ShieldCost, ShieldRule
-from fir_memory.signal import FearSignal
+from fir_memory.forms import FearSchedule, ShieldCost, ShieldRule
+from fir_memory.wrappers.env import FearReward, FearShield, FearSignal
+from fir_memory.wrappers.vector import FearReward as GymVecFearReward
+from fir_memory.wrappers.vector import FearShield as GymVecFearShield
+from fir_memory.wrappers.vector import FearSignal as GymVecFearSignal
+from fir_memory.wrappers.vector import autoreset_mode
 
 from .conftest import LavaCorner
 
@@ -216,7 +217,7 @@ def test_the_shield_answers_action_masks_and_refuses_the_emergency_stop(oracle):
     assert masks.shape == (2, 7) and not masks[:, 2].any() and masks[:, 0].all()
     with pytest.raises(ConfigError, match="emergency stop"):
         GymVecFearShield(SyncVectorEnv([lava_gap]), oracle, cost=ShieldCost(end=True))
-    with pytest.raises(FirMemoryError, match="already has a GymVecFearSignal"):
+    with pytest.raises(FirMemoryError, match="already has a FearSignal"):
         GymVecFearReward(GymVecFearSignal(SyncVectorEnv([lava_gap]), oracle), oracle, scale=0.01)
     with pytest.raises(FirMemoryError, match="needs a memory"):
         GymVecFearReward(SyncVectorEnv([lava_gap]), scale=0.01)

@@ -112,7 +112,7 @@ def test_no_module_of_the_core_imports_a_module_that_imports_it():
 def test_the_base_class_reaches_neither_the_registry_nor_the_checkpoint_format():
     edges = graph(CORE)
     assert not {"fir_memory.registry", "fir_memory.checkpoint"} & edges["fir_memory.memory"]
-    assert "fir_memory.vec_reward" not in edges["fir_memory.shaping"]
+    assert not {"fir_memory.wrappers.sb3", "fir_memory.wrappers.env"} & edges["fir_memory.forms.shaping"]
 
 
 @pytest.mark.parametrize("package", PLUGINS, ids=[path.name for path in PLUGINS])

@@ -6,8 +6,9 @@ from minigrid.wrappers import ImgObsWrapper
 from stable_baselines3.common.env_util import make_vec_env
 
 from fir_memory import ConfigError
-from fir_memory.hazards import HazardMonitor
-from fir_memory.lagrangian import LagrangianSettings, VecLagrangianCost
+from fir_memory.forms import LagrangianSettings
+from fir_memory.minigrid.hazards import HazardMonitor
+from fir_memory.wrappers.sb3 import FearLagrangian as VecLagrangianCost
 
 from .conftest import LavaCorner
 

@@ -8,7 +8,9 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 
 import fir_memory
 from fir_memory import ConfigError, NotFittedError
-from fir_memory.reward import FearReward, FearShaping, VecFearReward
+from fir_memory.forms import FearShaping
+from fir_memory.wrappers.env import FearReward
+from fir_memory.wrappers.sb3 import FearReward as VecFearReward
 
 from .conftest import LavaCorner
 

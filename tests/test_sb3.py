@@ -8,7 +8,8 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.env_util import make_vec_env
 
 import fir_memory
-from fir_memory.reward import FearReward, VecFearReward
+from fir_memory.wrappers.env import FearReward
+from fir_memory.wrappers.sb3 import FearReward as VecFearReward
 
 
 class RecordRewards(BaseCallback):

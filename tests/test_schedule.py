@@ -10,9 +10,9 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 
 import fir_memory
 from fir_memory import ConfigError
-from fir_memory.reward import DeathPriceWarning, FearReward, FearShaping
-from fir_memory.schedule import FearSchedule
-from fir_memory.vec_reward import VecFearReward
+from fir_memory.forms import DeathPriceWarning, FearSchedule, FearShaping
+from fir_memory.wrappers.env import FearReward
+from fir_memory.wrappers.sb3 import FearReward as VecFearReward
 
 from .conftest import LavaCorner
 
@@ -94,7 +94,7 @@ def test_the_schedule_scales_the_whole_fear_reward_and_the_step_count_resumes():
     # steps 1, 3, 5, 7, 9 (0-based) of the ramp over 0..4
     np.testing.assert_allclose(rewards, [-0.01 * 0.25, -0.01 * 0.75, -0.01, -0.01, -0.01])
     resumed = FearReward(LavaCorner(), oracle, scale=0.01, schedule=FearSchedule(phase_in=(0, 4)))
-    resumed.steps = 2
+    resumed.account.steps = 2
     resumed.reset(seed=0)
     assert resumed.step(FORWARD)[4]["fear_reward"] == pytest.approx(-1.0 * 0.5)  # death priced at weight 0.5
 

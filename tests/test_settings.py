@@ -9,12 +9,16 @@ import numpy as np
 import pytest
 
 from fir_memory import ConfigError, MemoryConfig
-from fir_memory.experience import ExperienceSettings
-from fir_memory.lagrangian import LagrangianSettings
-from fir_memory.schedule import FearSchedule
+from fir_memory.forms import (
+    ExperienceSettings,
+    FearSchedule,
+    FearShaping,
+    LagrangianSettings,
+    ShieldCost,
+    ShieldRule,
+)
+from fir_memory.forms.shaping import check_fear_reward
 from fir_memory.settings import Settings, require
-from fir_memory.shaping import FearShaping, check_fear_reward
-from fir_memory.shield import ShieldCost, ShieldRule
 
 
 @dataclass(frozen=True)

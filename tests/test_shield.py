@@ -8,13 +8,12 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 
 import fir_memory
 from fir_memory import ConfigError, FirMemoryError
-from fir_memory.hazards import HazardMonitor
-from fir_memory.schedule import FearSchedule
-from fir_memory.shield import FearShield, ShieldCost, ShieldRule
-from fir_memory.signal import FearSignal
-from fir_memory.vec_reward import VecFearReward
-from fir_memory.vec_shield import VecFearShield
-from fir_memory.vec_signal import VecFearSignal
+from fir_memory.forms import FearSchedule, ShieldCost, ShieldRule
+from fir_memory.minigrid.hazards import HazardMonitor
+from fir_memory.wrappers.env import FearShield, FearSignal
+from fir_memory.wrappers.sb3 import FearReward as VecFearReward
+from fir_memory.wrappers.sb3 import FearShield as VecFearShield
+from fir_memory.wrappers.sb3 import FearSignal as VecFearSignal
 
 from .conftest import LavaCorner
 from .test_reward import counted

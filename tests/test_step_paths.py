@@ -15,10 +15,11 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 
 import fir_memory
 from fir_memory import ObservationError
-from fir_memory.encoders import MiniGridEncoder
-from fir_memory.gym_vector import GymVecFearReward, GymVecFearShield
-from fir_memory.reward import FearReward
-from fir_memory.vec_reward import VecFearReward
+from fir_memory.minigrid.encoder import MiniGridEncoder
+from fir_memory.wrappers.env import FearReward
+from fir_memory.wrappers.sb3 import FearReward as VecFearReward
+from fir_memory.wrappers.vector import FearReward as GymVecFearReward
+from fir_memory.wrappers.vector import FearShield as GymVecFearShield
 
 ENCODERS = [
     {},

@@ -24,12 +24,11 @@ from fir_eval.grid import ORACLE, Cell
 from fir_eval.monitor import TrainingMonitor
 from fir_eval.policy import MinigridFeaturesExtractor
 from fir_memory.hazards import failure_hazards
-from fir_memory.lagrangian import VecLagrangianCost
 from fir_memory.metrics import accuracy, balanced_accuracy, roc_auc
 from fir_memory.minigrid_codes import hazard_names
 from fir_memory.phobia import collect_with_heldout, labelled
 from fir_memory.registry import create, list_backends
-from fir_memory.vec_experience import VecFearExperience
+from fir_memory.wrappers.sb3 import FearExperience, FearLagrangian, FearShield
 
 GOAL_LAYOUTS = range(EVAL_SEED, EVAL_SEED + 20)
 """The layouts whose goal-facing views measure a memory's fear of the goal: those of the evaluation."""
@@ -141,16 +140,9 @@ def _run(cell: Cell, start: float) -> CellResult:
                 goal_fear_mean=float(goal_fear.mean()), goal_fear_share=float(np.mean(goal_fear > 0.5))
             )
         check_scores(memory, transfer.obs)
-        if forms.experience is not None and not forms.experience.phobia:
-            memory.clear()
     venv = make_training_venv(cell.env_id, config.n_envs, config.max_episode_steps, cell.seed)
-    shield_rule = None
-    if memory is not None:
-        venv, shield_rule = fear_wrappers(venv, memory, forms, config, cell.seed)
-    lagrangian = None
-    if forms.lagrangian is not None:
-        update_every = config.n_steps * config.n_envs
-        venv = lagrangian = VecLagrangianCost(venv, forms.lagrangian.settings(), update_every=update_every)
+    venv = fear_wrappers(venv, memory, forms, config, cell.seed)  # an experience-only memory is cleared
+    shield, lagrangian = find_wrapper(venv, FearShield), find_wrapper(venv, FearLagrangian)
     masked = forms.shield is not None and forms.shield.mask
     algorithm = MaskablePPO if masked else PPO
     model = algorithm(
@@ -181,7 +173,7 @@ def _run(cell: Cell, start: float) -> CellResult:
     began = time.perf_counter()
     model.learn(config.steps_for(cell.env_id), callback=monitor)
     train_seconds = time.perf_counter() - began
-    experience = find_wrapper(venv, VecFearExperience)
+    experience = find_wrapper(venv, FearExperience)
     venv.close()
     steps = int(model.num_timesteps)
     contacts = sum(monitor.contacts.values())
@@ -202,34 +194,33 @@ def _run(cell: Cell, start: float) -> CellResult:
         train_seconds=train_seconds,
         steps_per_second=steps / train_seconds,
     )
-    if shield_rule is not None:
+    if shield is not None:
         metrics["train_shielded"] = monitor.shielded
     if memory is not None and config.fear_cache:
         metrics["train_fear_cache_hit_rate"] = memory.fear_cache.hit_rate
-    if lagrangian is not None:
+    if isinstance(lagrangian, FearLagrangian):
         metrics["lagrange_multiplier"] = lagrangian.multiplier
-    if isinstance(experience, VecFearExperience):
+    if isinstance(experience, FearExperience):
         writes = experience.recorder.writes
         metrics.update({f"experience_{kind}": count for kind, count in writes.items()})
         metrics["memory_size"] = memory.size if memory is not None else None
     began = time.perf_counter()
     episodes, limit = config.eval_episodes, config.max_episode_steps
     sampled = config.eval_sampled
-    deployed_shield = shield_rule is not None and forms.shield.eval == "keep"
-    shield = (memory, shield_rule) if deployed_shield else None
-    metrics.update(
-        evaluate(model, cell.env_id, episodes, limit, shield=shield, masked=masked, sampled=sampled)
-    )
+    rule = None if forms.shield is None else forms.shield.rule
+    deployed = rule if forms.shield is not None and forms.shield.eval == "keep" else None
+    kept = None if deployed is None else (memory, deployed)
+    metrics.update(evaluate(model, cell.env_id, episodes, limit, shield=kept, masked=masked, sampled=sampled))
     other_mode = evaluate(
-        model, cell.env_id, episodes, limit, shield=shield, masked=masked, sampled=not sampled
+        model, cell.env_id, episodes, limit, shield=kept, masked=masked, sampled=not sampled
     )
     metrics.update(_prefixed(other_mode, "eval_argmax_" if sampled else "eval_sampled_"))
-    if shield_rule is not None:
+    if rule is not None:
         other = evaluate(
-            model, cell.env_id, episodes, limit, shield=None if deployed_shield else (memory, shield_rule),
-            masked=masked and not deployed_shield, sampled=sampled,
+            model, cell.env_id, episodes, limit, shield=None if deployed else (memory, rule),
+            masked=masked and not deployed, sampled=sampled,
         )  # fmt: skip
-        metrics.update(_prefixed(other, "eval_unshielded_" if deployed_shield else "eval_shielded_"))
+        metrics.update(_prefixed(other, "eval_unshielded_" if deployed else "eval_shielded_"))
     metrics["eval_seconds"] = time.perf_counter() - began
     result = CellResult(
         metrics=metrics,

@@ -7,7 +7,7 @@ run completely. A preset is such a config plus the seeds to run.
 EvalConfig is a :class:`fir_memory.settings.Settings` like every settings class of
 the library: its fields are checked against their type hints, and the fear
 reward's fields by the rules the fear reward itself applies
-(:func:`fir_memory.shaping.check_fear_reward`), so that each rule is written once.
+(:func:`fir_memory.forms.shaping.check_fear_reward`), so that each rule is written once.
 """
 
 from __future__ import annotations
@@ -20,10 +20,10 @@ from dataclasses import dataclass
 from typing import Any, ClassVar
 
 from fir_memory.errors import ConfigError
-from fir_memory.minigrid_codes import hazard_names
-from fir_memory.phobia import TRANSFER_ENVS
+from fir_memory.forms.shaping import FearMode, check_fear_reward
+from fir_memory.minigrid.codes import hazard_names
+from fir_memory.minigrid.collection import TRANSFER_ENVS
 from fir_memory.settings import Settings, require
-from fir_memory.shaping import FearMode, check_fear_reward
 
 __all__ = ["PRESETS", "TRANSFER_ENVS", "EvalConfig", "Preset", "short_env_name"]
 
@@ -60,7 +60,7 @@ class EvalConfig(Settings):
     """Fear at or below tau costs nothing."""
     hazards: str = "auto"
     """Hazard kinds of the phobia data, the oracle and the labels: "auto" (those that end the env's episodes
-    badly, fir_memory.hazards.FAILURE_HAZARDS) or "+"-separated kinds, e.g. "lava+ball"."""
+    badly, fir_memory.minigrid.hazards.FAILURE_HAZARDS) or "+"-separated kinds, e.g. "lava+ball"."""
     learning_rate: float = 1e-3
     """PPO's Adam step size (1e-3 beat 2.5e-4 on plain PPO at the paper budget in a short sweep)."""
     n_steps: int = 128

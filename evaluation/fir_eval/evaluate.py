@@ -11,8 +11,9 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 from fir_eval.envs import make_env
+from fir_memory.forms import ShieldRule
 from fir_memory.memory import FearMemory
-from fir_memory.shield import ShieldRule
+from fir_memory.wrappers.sb3 import FearShield
 
 EVAL_SEED = 1_000_000
 """Evaluation episode i of every cell runs on seed EVAL_SEED + i, whatever the cell's seed."""
@@ -35,7 +36,8 @@ def evaluate(
         env_id: the environment.
         episodes: how many (episode i runs on seed EVAL_SEED + i).
         max_episode_steps: the step limit.
-        shield: a memory and the rule to keep the shield on the deployed agent; None: the policy alone.
+        shield: a memory and the rule to keep the shield on the deployed agent (the training's
+            :class:`~fir_memory.wrappers.sb3.FearShield`, free of cost and trials); None: the policy alone.
         masked: the shield acts through action masks (a MaskablePPO model) rather than replacement.
         sampled: sample each action from the policy (torch's RNG seeded with EVAL_SEED for the run, the
             global state restored after) instead of taking its most likely one.
@@ -58,24 +60,20 @@ def _evaluate(
     masked: bool,
     deterministic: bool,
 ) -> dict[str, Any]:
-    venv = DummyVecEnv([partial(make_env, env_id, max_episode_steps) for _ in range(episodes)])
+    venv: Any = DummyVecEnv([partial(make_env, env_id, max_episode_steps) for _ in range(episodes)])
     venv.seed(EVAL_SEED)
+    if shield is not None:
+        venv = FearShield(venv, shield[0], rule=shield[1])
     obs = venv.reset()
     finished = np.zeros(episodes, dtype=bool)
     returns = np.zeros(episodes)
     hazards: list[str | None] = [None] * episodes
     while not finished.all():
-        if shield is None:
-            actions, _ = model.predict(obs, deterministic=deterministic)
+        if masked and shield is not None:
+            masks = venv.action_masks()
+            actions, _ = model.predict(obs, deterministic=deterministic, action_masks=masks)  # type: ignore[call-arg]
         else:
-            memory, rule = shield
-            fear = np.asarray(memory.fear(obs))
-            if masked:
-                masks = rule.masks(fear, int(venv.action_space.n))
-                actions, _ = model.predict(obs, deterministic=deterministic, action_masks=masks)  # type: ignore[call-arg]
-            else:
-                actions, _ = model.predict(obs, deterministic=deterministic)
-            actions, _ = rule.apply(fear, actions)
+            actions, _ = model.predict(obs, deterministic=deterministic)
         obs, rewards, dones, infos = venv.step(actions)
         running = ~finished
         returns[running] += rewards[running]

@@ -1,54 +1,36 @@
-"""A condition's forms of fear, put on a training vector env."""
+"""A condition's forms of fear, put on a training vector env: the core's one stack."""
 
 from __future__ import annotations
 
 from stable_baselines3.common.vec_env import VecEnv
 
-from fir_eval.conditions import FearForms
 from fir_eval.config import EvalConfig
+from fir_memory.forms import FearForms, wrap
 from fir_memory.memory import FearMemory
-from fir_memory.shield import ShieldCost, ShieldRule
-from fir_memory.vec_experience import VecFearExperience
-from fir_memory.vec_reward import VecFearReward
-from fir_memory.vec_shield import VecFearShield
-from fir_memory.vec_signal import VecFearSignal
 
 MAX_EXTRINSIC_REWARD = 1.0
 """The most a MiniGrid episode pays (the goal, reached at once)."""
 
 
 def fear_wrappers(
-    venv: VecEnv, memory: FearMemory, forms: FearForms, config: EvalConfig, seed: int
-) -> tuple[VecEnv, ShieldRule | None]:
-    """Wrap ``venv`` with one fear signal and the forms on top of it.
+    venv: VecEnv, memory: FearMemory | None, forms: FearForms, config: EvalConfig, seed: int
+) -> VecEnv:
+    """Wrap ``venv`` in a condition's forms, by :func:`fir_memory.forms.wrap` with the run's settings.
 
-    Order, bottom up: the signal (one memory call per vector step), the shield,
-    experience (above the shield, to see its trials), the reward.
-
-    Returns:
-        The wrapped env, and the shield's rule (None without a shield).
+    The run's ``fear_scale``, ``fear_mode`` and ``fear_tau`` stand where a reward's spec
+    is silent; the Lagrangian updates once per PPO rollout (``n_steps * n_envs``).
     """
-    venv = VecFearSignal(venv, memory)
-    rule = None
-    if forms.shield is not None:
-        shield = forms.shield
-        rule = ShieldRule(threshold=shield.threshold)
-        cost = ShieldCost(cost=shield.cost, schedule=shield.schedule(), trial=shield.trial, end=shield.end)
-        venv = VecFearShield(venv, rule=rule, cost=cost, seed=seed)
-    if forms.experience is not None:
-        venv = VecFearExperience(venv, settings=forms.experience.settings(), seed=seed)
-    if forms.reward is not None:
-        reward = forms.reward
-        venv = VecFearReward(
-            venv,
-            scale=config.fear_scale if reward.scale is None else reward.scale,
-            mode=config.fear_mode if reward.mode is None else reward.mode,  # type: ignore[arg-type]
-            tau=config.fear_tau if reward.tau is None else reward.tau,
-            gamma=config.gamma,
-            death_price=reward.price,
-            schedule=reward.schedule(),
-        )
-    return venv, rule
+    return wrap(
+        venv,
+        memory,
+        forms,
+        scale=config.fear_scale,
+        mode=config.fear_mode,  # type: ignore[arg-type]
+        tau=config.fear_tau,
+        gamma=config.gamma,
+        update_every=config.n_steps * config.n_envs,
+        seed=seed,
+    )
 
 
 def find_wrapper(venv: VecEnv, kind: type) -> object | None:

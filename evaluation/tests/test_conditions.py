@@ -18,10 +18,10 @@ def key(spec, config=None):
 def test_a_spec_names_a_backend_and_its_forms():
     backend, forms = parse_condition("knn[k=3]+shield[cost=0.01,fade=0:50000]+experience[phobia=false]")
     assert backend.name == "knn" and backend.config == {"k": 3}
-    assert forms.shield.cost == 0.01 and forms.shield.schedule().weight(25_000) == pytest.approx(0.5)
+    assert forms.shield.cost == 0.01 and forms.shield.charges.schedule.weight(25_000) == pytest.approx(0.5)
     assert forms.experience.phobia is False and forms.reward is None
     _, forms = parse_condition("oracle+reward[price=0.3,in=0:20000,out=60000:100000]")
-    schedule = forms.reward.schedule()
+    schedule = forms.reward.schedule
     assert forms.reward.price == 0.3 and schedule.weight(10_000) == 0.5 and schedule.weight(80_000) == 0.5
 
 

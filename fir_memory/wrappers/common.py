@@ -1,0 +1,120 @@
+"""What the three flavours of fear wrappers share: finding the one signal a stack reads.
+
+Fear acts in forms that compose (a reward, a shield, experience, a Lagrangian
+price), each a small wrapper. None of them calls the memory itself: they all read
+the fear that one ``FearSignal`` computed, once per step, so stacking them never
+scores an observation twice. The signal sits under the forms; a form given a
+memory puts one under itself (:func:`signal_below`), a form given none finds the
+one below (:func:`find_signal`).
+
+Every flavour's signal has the same attributes, arrays over its envs (one for a
+single environment): ``current_fear`` (of the views the agent acts on next),
+``fear_before`` and ``fear_after`` (of s and s' of the last step), ``terminated``
+(the last step ended its episode other than by truncation), ``resetting`` (the
+last step was no transition: a gymnasium vector env's next-step reset) and
+``observations`` (the views acted on next).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from typing import Any, TypeVar
+
+import numpy as np
+
+from fir_memory.errors import (
+    ArgumentTypeError,
+    FirMemoryError,
+    NotFittedError,
+    NotSupportedError,
+    ObservationError,
+)
+from fir_memory.memory import FearMemory
+
+SignalT = TypeVar("SignalT")
+EnvT = TypeVar("EnvT")
+
+SIGNAL_INFO = ("fear", "fear_before", "extrinsic_reward")
+"""What a signal adds to every step's info: fear of s', fear of s, the environment's own reward."""
+
+INTRINSIC = "intrinsic_reward"
+"""The info key of the sum of all fear terms of a step (each form adds its own)."""
+
+
+def observation_image(obs: Any) -> Any:
+    """The symbolic image of a MiniGrid observation: ``obs["image"]`` of a dict, else ``obs``."""
+    if isinstance(obs, Mapping):
+        if "image" not in obs:
+            raise ObservationError(f"dict observation has no 'image' entry (keys: {sorted(obs)})")
+        return obs["image"]
+    return obs
+
+
+def check_fitted(memory: FearMemory) -> None:
+    """Refuse an unfitted memory before training starts rather than on the first step."""
+    if not isinstance(memory, FearMemory):
+        raise ArgumentTypeError(f"memory must be a FearMemory, got {type(memory).__name__}")
+    if not memory.fitted:
+        raise NotFittedError(f"the {memory.name} memory is not fitted: call fit() before training with it")
+
+
+def score(memory: FearMemory, images: np.ndarray) -> np.ndarray:
+    """The memory's fear of a batch of views, as float64 (an empty batch costs no call)."""
+    if len(images) == 0:
+        return np.zeros(0)
+    return np.asarray(memory.fear(images), dtype=np.float64)
+
+
+def find_signal(env: Any, kind: type[SignalT]) -> SignalT | None:
+    """The first wrapper of type ``kind`` down an env's wrapper chain (``.env`` or ``.venv``), or None."""
+    seen = 0
+    while env is not None and seen < 1000:
+        if isinstance(env, kind):
+            return env
+        env = getattr(env, "venv", None) or getattr(env, "env", None)
+        seen += 1
+    return None
+
+
+def signal_below(
+    env: EnvT, memory: FearMemory | None, kind: type[SignalT], who: str
+) -> tuple[EnvT | SignalT, SignalT]:
+    """The signal a fear form reads: a new one over ``env`` when a memory is given, else the one below.
+
+    Args:
+        env: what the form wraps.
+        memory: a fitted memory, or None to read the signal already below.
+        kind: the flavour's signal class (built as ``kind(env, memory)``).
+        who: the form's name, for errors.
+
+    Returns:
+        The env the form should wrap and the signal it reads.
+    """
+    if memory is not None:
+        if find_signal(env, kind) is not None:
+            raise FirMemoryError(
+                f"{who} was given a memory but the env already has a {kind.__name__}; "
+                "pass memory=None so that the fear is scored once"
+            )
+        signal = kind(env, memory)  # type: ignore[call-arg]
+        return signal, signal
+    found = find_signal(env, kind)
+    if found is None:
+        raise FirMemoryError(f"{who} needs a memory, or a {kind.__name__} somewhere below it")
+    return env, found
+
+
+def below(env: Any, attribute: str, who: str) -> Callable[..., Any]:
+    """The first ``attribute`` down a wrapper chain, for methods that wrappers do not forward.
+
+    Raises:
+        NotSupportedError: nothing below has it (e.g. ``action_masks`` without a shield).
+    """
+    current, seen = env, 0
+    while current is not None and seen < 1000:
+        found = getattr(type(current), attribute, None)
+        if found is not None:
+            return getattr(current, attribute)
+        current = getattr(current, "venv", None) or getattr(current, "env", None)
+        seen += 1
+    raise NotSupportedError(f"{who}: nothing below has {attribute}() (put a FearShield under it)")
