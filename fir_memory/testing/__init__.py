@@ -9,13 +9,47 @@ it breaks, so a third-party package's test suite needs one test::
     def test_the_backend_keeps_the_contract():
         check_backend("centroid")
 
+or one test per contract point (ids such as ``centroid-fear of a batch``), with the
+points it is known to break declared as expected failures (strict xfails)::
+
+    from fir_memory.testing import parametrize_backend_checks
+
+    @parametrize_backend_checks("centroid", configs=[{}, {"temperature": 0.5}])
+    def test_the_backend_keeps_the_contract(check):
+        check()
+
+(``parametrize_backend_checks`` needs pytest; :func:`backend_checks` gives the same
+per-point checks to any runner.)
+
 :mod:`fir_memory.testing.fixtures` holds the pytest fixtures the suites share
 (``phobia``: the standard phobia data); it needs pytest, this module does not.
 """
 
 from __future__ import annotations
 
-from fir_memory.testing.contract import CONTRACT_POINTS, ContractError, check_backend
+from fir_memory.testing.contract import (
+    CONTRACT_POINTS,
+    BackendCheck,
+    ContractError,
+    ContractReport,
+    PointSkipped,
+    UnexpectedPassError,
+    backend_checks,
+    check_backend,
+    parametrize_backend_checks,
+)
 from fir_memory.testing.data import as_vectors, standard_phobia
 
-__all__ = ["CONTRACT_POINTS", "ContractError", "as_vectors", "check_backend", "standard_phobia"]
+__all__ = [
+    "CONTRACT_POINTS",
+    "BackendCheck",
+    "ContractError",
+    "ContractReport",
+    "PointSkipped",
+    "UnexpectedPassError",
+    "as_vectors",
+    "backend_checks",
+    "check_backend",
+    "parametrize_backend_checks",
+    "standard_phobia",
+]
