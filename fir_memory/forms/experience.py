@@ -37,9 +37,9 @@ from typing import Any
 
 import numpy as np
 
+from fir_memory.dataset import AVOID, OTHER
 from fir_memory.errors import FirMemoryError
 from fir_memory.memory import FearMemory
-from fir_memory.dataset import AVOID, OTHER
 from fir_memory.settings import Settings, require
 
 FailurePredicate = Callable[[dict[str, Any], bool, float], bool]

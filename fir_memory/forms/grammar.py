@@ -18,7 +18,9 @@ The settings of each form, and the core settings they make:
   a :class:`~fir_memory.forms.shaping.FearShaping`;
 - ``shield``: ``threshold`` (0.5), ``cost`` (0), ``fade`` (a window over which the
   cost anneals out), ``trial`` (0), ``end`` (false: true ends the episode as a
-  failure instead, an emergency stop), and two settings for whoever trains and
+  failure instead, an emergency stop), ``unsafe`` (the blocked actions, ``1`` or
+  ``1+3``; MiniGrid's forward, 2) and ``replacement`` (MiniGrid's done, 6), and two
+  settings for whoever trains and
   deploys the agent: ``mask`` (false: true asks for a masked policy, e.g.
   sb3-contrib's MaskablePPO, fed by the shield's ``action_masks``) and ``eval``
   (``keep``: the deployed agent is policy plus shield; ``drop``: the policy alone):
@@ -65,6 +67,10 @@ __all__ = [
 ]
 
 
+CORE_SETTINGS = (ShieldRule, ShieldCost, FearShaping, FearSchedule, ExperienceSettings, LagrangianSettings)
+"""The core settings classes the forms make: their errors are told in the spec's words."""
+
+
 def parse_window(text: str | None, what: str) -> tuple[int, int] | None:
     """``"20000:40000"`` -> (20000, 40000); None stays None.
 
@@ -99,12 +105,29 @@ class _Form(Settings):
     aliases: ClassVar[Mapping[str, str]] = {}
     """Spec words for fields: ``{word: field}``."""
 
+    @classmethod
+    def read(cls, values: dict[str, Any]) -> dict[str, Any]:
+        """The spec's values as the fields take them (a form whose fields are not scalars converts here)."""
+        return values
+
+    core_words: ClassVar[Mapping[str, str]] = {}
+    """The core settings' field names that a spec writes otherwise: ``{field: word}``."""
+
     def __post_init__(self) -> None:
         try:
             super().__post_init__()
         except ConfigError as error:
-            message = str(error).replace(f"{type(self).__name__}.", f"{self.name}[...].")
-            raise ConfigError(message, field=error.field) from None
+            raise self._in_spec_words(error) from None
+
+    def _in_spec_words(self, error: ConfigError) -> ConfigError:
+        """The error of a core settings class as the spec says it: ``shield[...].threshold must be ...``."""
+        message, field = str(error), error.field
+        for owner in (type(self), *CORE_SETTINGS):
+            message = message.replace(f"{owner.__name__}.", f"{self.name}[...].")
+        words = {**self.core_words, **{target: word for word, target in self.aliases.items()}}
+        for name, word in words.items():
+            message = message.replace(f"{self.name}[...].{name} ", f"{self.name}[...].{word} ")
+        return ConfigError(message, field=words.get(field, field) if field else field)
 
     @property
     def label(self) -> str:
@@ -124,6 +147,7 @@ class RewardForm(_Form):
 
     name: ClassVar[str] = "reward"
     aliases: ClassVar[Mapping[str, str]] = {"in": "phase_in", "out": "anneal_out"}
+    core_words: ClassVar[Mapping[str, str]] = {"death_price": "price"}
 
     scale: float | None = None
     """Cost of a step in a fully feared state; None: the stack's default."""
@@ -178,6 +202,11 @@ class ShieldForm(_Form):
     """``shield[...]``: unsafe actions blocked in feared views."""
 
     name: ClassVar[str] = "shield"
+    core_words: ClassVar[Mapping[str, str]] = {"unsafe_actions": "unsafe", "anneal_out": "fade"}
+    ADDED_LATER: ClassVar[Mapping[str, Any]] = {
+        "unsafe": ShieldRule.unsafe_actions,
+        "replacement": ShieldRule.replacement,
+    }
 
     threshold: float = ShieldRule.threshold
     """A view is feared above this fear."""
@@ -193,11 +222,30 @@ class ShieldForm(_Form):
     """End the episode as a failure instead of replacing the action (an emergency stop)."""
     eval: Literal["keep", "drop"] = "keep"
     """Whether the deployed agent keeps the shield."""
+    unsafe: tuple[int, ...] = ShieldRule.unsafe_actions
+    """The actions blocked in feared views, written ``unsafe=1`` or ``unsafe=1+3`` (MiniGrid: forward, 2)."""
+    replacement: int = ShieldRule.replacement
+    """The action put in their place (MiniGrid: done, 6)."""
+
+    @classmethod
+    def read(cls, values: dict[str, Any]) -> dict[str, Any]:
+        unsafe = values.get("unsafe")
+        if isinstance(unsafe, int) and not isinstance(unsafe, bool):
+            values = {**values, "unsafe": (unsafe,)}
+        elif isinstance(unsafe, str):
+            try:
+                values = {**values, "unsafe": tuple(int(part) for part in unsafe.split("+"))}
+            except ValueError:
+                raise ConfigError(
+                    f"shield[...].unsafe must be action indices such as 1 or 1+3, got {unsafe!r}",
+                    field="unsafe",
+                ) from None
+        return values
 
     @property
     def rule(self) -> ShieldRule:
         """The :class:`~fir_memory.forms.shield.ShieldRule`."""
-        return ShieldRule(threshold=self.threshold)
+        return ShieldRule(self.threshold, self.unsafe, self.replacement)
 
     @property
     def charges(self) -> ShieldCost:
@@ -216,6 +264,7 @@ class ExperienceForm(_Form):
     """``experience[...]``: the memory writes the agent's failures."""
 
     name: ClassVar[str] = "experience"
+    core_words: ClassVar[Mapping[str, str]] = {"others_per_avoid": "others"}
 
     radius: int = ExperienceSettings.radius
     """Views before a failure written as avoid."""
@@ -359,7 +408,7 @@ def parse(text: str | FearForms) -> FearForms:
                 + ", ".join(words.get(k, k) for k in known),
                 field=unknown[0],
             )
-        forms[spec.name] = form_class(**values)
+        forms[spec.name] = form_class(**form_class.read(values))
     try:
         return FearForms(**forms, explicit=True)  # type: ignore[arg-type]
     except ConfigError as error:
@@ -369,4 +418,6 @@ def parse(text: str | FearForms) -> FearForms:
 def _format(value: Any) -> str:
     if isinstance(value, bool):
         return "true" if value else "false"
+    if isinstance(value, tuple):
+        return "+".join(str(item) for item in value)
     return str(value)

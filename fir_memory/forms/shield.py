@@ -33,7 +33,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from fir_memory.errors import NotResetError
+from fir_memory.errors import InvalidArgumentError, NotResetError
 from fir_memory.forms.schedule import CONSTANT, FearSchedule
 from fir_memory.settings import Settings, require
 
@@ -170,6 +170,11 @@ class ShieldStep:
             The :class:`ShieldDecision`; the step count has moved on by ``n``.
         """
         actions = np.asarray(actions)
+        if actions.shape != (self.n_envs,):
+            raise InvalidArgumentError(
+                f"the shield of {self.n_envs} env(s) was given actions of shape {actions.shape}; "
+                f"expected one discrete action per env, shape ({self.n_envs},)"
+            )
         blocked = self.rule.blocked(fear, actions)
         if idle is not None:
             blocked &= ~idle

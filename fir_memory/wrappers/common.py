@@ -118,3 +118,17 @@ def below(env: Any, attribute: str, who: str) -> Callable[..., Any]:
         current = getattr(current, "venv", None) or getattr(current, "env", None)
         seen += 1
     raise NotSupportedError(f"{who}: nothing below has {attribute}() (put a FearShield under it)")
+
+
+class MasksFromBelow:
+    """A form that answers ``action_masks()`` with the shield's below it (for APIs that forward nothing).
+
+    Gymnasium's wrappers and vector wrappers forward no attributes, so without this a
+    reward stacked on a shield would hide the shield's masks from a masked policy.
+    """
+
+    env: Any
+
+    def action_masks(self) -> np.ndarray:
+        """Allowed actions in the current views, from the shield below."""
+        return below(self.env, "action_masks", type(self).__name__)()

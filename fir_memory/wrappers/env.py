@@ -34,7 +34,14 @@ from fir_memory.forms.schedule import CONSTANT, FearSchedule
 from fir_memory.forms.shaping import FearMode, FearShaping, RewardAccount
 from fir_memory.forms.shield import ShieldCost, ShieldRule, ShieldStep
 from fir_memory.memory import FearMemory
-from fir_memory.wrappers.common import INTRINSIC, check_fitted, observation_image, score, signal_below
+from fir_memory.wrappers.common import (
+    INTRINSIC,
+    MasksFromBelow,
+    check_fitted,
+    observation_image,
+    score,
+    signal_below,
+)
 
 __all__ = ["FearExperience", "FearLagrangian", "FearReward", "FearShield", "FearSignal"]
 
@@ -43,6 +50,10 @@ def add_intrinsic(info: dict[str, Any], key: str, value: float) -> None:
     """Record one fear term of the reward in ``info[key]`` and in ``info["intrinsic_reward"]``."""
     info[key] = value
     info[INTRINSIC] = info.get(INTRINSIC, 0.0) + value
+
+
+class _Form(MasksFromBelow, gym.Wrapper):
+    """A form of fear over one environment."""
 
 
 class FearSignal(gym.Wrapper):
@@ -104,7 +115,7 @@ class FearSignal(gym.Wrapper):
         self.terminated = np.ones(1, dtype=bool)
 
 
-class FearReward(gym.Wrapper):
+class FearReward(_Form):
     """Adds the fear reward (:class:`~fir_memory.forms.shaping.FearShaping`) to one environment.
 
     ``info`` gains ``fear_reward`` (this wrapper's part) and ``intrinsic_reward`` (all
@@ -227,7 +238,7 @@ class FearShield(gym.Wrapper):
         return self.kernel.masks(self.signal.current_fear, int(self.action_space.n))[0]  # type: ignore[attr-defined]
 
 
-class FearExperience(gym.Wrapper):
+class FearExperience(_Form):
     """Writes one environment's failures into its signal's memory (:mod:`fir_memory.forms.experience`).
 
     ``info["experience_writes"]`` holds the running counts of avoid, other and
@@ -270,7 +281,7 @@ class FearExperience(gym.Wrapper):
         return obs, reward, terminated, truncated, info
 
 
-class FearLagrangian(gym.Wrapper):
+class FearLagrangian(_Form):
     """Subtracts ``lambda * info["cost"]`` from every reward; lambda follows dual ascent.
 
     See :mod:`fir_memory.forms.lagrangian`. ``info`` gains ``lagrangian_penalty``

@@ -198,8 +198,9 @@ class FearShield(VecEnvWrapper):
     ``shield_trial``, ``shield_stop`` and ``shield_cost`` (also added to
     ``intrinsic_reward``).
 
-    With ``cost.end`` a blocked env takes the replacement (a no-op) and is then
-    reset here: its step reports ``done``, ``info["terminal_observation"]`` the
+    With ``cost.end`` a blocked env takes the replacement (a no-op, whose reward is
+    dropped: the env flavour does not step at all) and is then reset here: its step
+    reports ``done``, ``info["terminal_observation"]`` the
     blocked view, and ``info["episode"]`` its extrinsic return and length (the
     ``Monitor`` inside never saw the episode end); the signal below is told, so
     that a reward above prices the stop as a termination from the feared view.
@@ -253,6 +254,10 @@ class FearShield(VecEnvWrapper):
         obs, rewards, dones, infos = self.venv.step_wait()
         decision = self._decision
         stop = decision.stop
+        if True in stop.tolist():  # a stopped env was not meant to move: its no-op earns nothing
+            rewards = np.where(stop, 0.0, rewards).astype(rewards.dtype)
+            for index in np.flatnonzero(stop).tolist():
+                infos[index]["extrinsic_reward"] = 0.0
         if self.cost.end:  # the episode's return and length, which a stop reports itself
             self._return += [
                 info.get("extrinsic_reward", r) for info, r in zip(infos, rewards.tolist(), strict=True)

@@ -77,7 +77,14 @@ from fir_memory.forms.schedule import CONSTANT, FearSchedule
 from fir_memory.forms.shaping import FearMode, FearShaping, RewardAccount
 from fir_memory.forms.shield import ShieldCost, ShieldRule, ShieldStep
 from fir_memory.memory import FearMemory
-from fir_memory.wrappers.common import INTRINSIC, below, check_fitted, observation_image, score, signal_below
+from fir_memory.wrappers.common import (
+    INTRINSIC,
+    MasksFromBelow,
+    check_fitted,
+    observation_image,
+    score,
+    signal_below,
+)
 
 __all__ = ["FearExperience", "FearLagrangian", "FearReward", "FearShield", "FearSignal", "autoreset_mode"]
 
@@ -125,16 +132,18 @@ def env_info(info: dict[str, Any], index: int) -> dict[str, Any]:
     return own
 
 
-class _Form(VectorWrapper):
-    """A form of fear over a vector env: answers ``action_masks`` from the shield below, if any.
+def info_column(info: dict[str, Any], key: str, n: int) -> np.ndarray:
+    """(n,) float ``info[key]`` of each sub-environment (its final step's if it ended same-step), else 0."""
+    column = np.zeros(n)
+    for source in (info, info.get("final_info")):
+        if isinstance(source, dict) and key in source:
+            present = np.asarray(source.get("_" + key, np.ones(n, dtype=bool)), dtype=bool)
+            column = np.where(present, np.asarray(source[key], dtype=np.float64), column)
+    return column
 
-    ``VectorWrapper`` forwards no attributes, so without this a reward stacked on a
-    shield would hide the shield's masks from a masked policy.
-    """
 
-    def action_masks(self) -> np.ndarray:
-        """(num_envs, n_actions) allowed actions in the current views, from the shield below."""
-        return below(self.env, "action_masks", type(self).__name__)()
+class _Form(MasksFromBelow, VectorWrapper):
+    """A form of fear over a vector env."""
 
 
 class FearSignal(VectorWrapper):
@@ -442,8 +451,9 @@ class FearLagrangian(_Form):
     """Subtracts ``lambda * cost`` from every reward, lambda by dual ascent (see :mod:`fir_memory.forms`).
 
     The cost of each sub-environment is its ``info["cost"]`` (e.g. of a HazardMonitor
-    inside), 0 where it has none. ``info`` gains ``lagrangian_penalty`` (also in
-    ``intrinsic_reward``) and ``lagrange_multiplier``.
+    inside; its final step's under same-step autoreset), 0 where it has none.
+    ``info`` gains ``lagrangian_penalty`` (also in ``intrinsic_reward``) and
+    ``lagrange_multiplier``.
 
     Args:
         env: the vector environment.
@@ -468,9 +478,7 @@ class FearLagrangian(_Form):
     def step(self, actions: Any) -> tuple[Any, Any, Any, Any, dict[str, Any]]:
         obs, rewards, terminations, truncations, info = self.env.step(actions)
         multiplier = self.kernel.multiplier
-        costs = np.zeros(self.num_envs)
-        if "cost" in info:
-            costs = np.where(info.get("_cost", True), np.asarray(info["cost"], dtype=np.float64), 0.0)
+        costs = info_column(info, "cost", self.num_envs)
         dones = np.asarray(terminations, dtype=bool) | np.asarray(truncations, dtype=bool)
         penalty = self.kernel.charge(costs, dones)
         _put(info, "lagrange_multiplier", np.full(self.num_envs, multiplier))
