@@ -1,51 +1,74 @@
-"""The README's examples run as written (with a smaller training budget)."""
+"""The README keeps to its layer: what it is, the two commands, one quickstart, one headline table, links.
+
+Its python blocks run in tests/test_docs.py, with those of every docs page.
+"""
+
+from __future__ import annotations
 
 import re
 from pathlib import Path
 
-import fir_memory
-
-README = Path(__file__).resolve().parents[1] / "README.md"
-
-
-def python_blocks() -> list[str]:
-    return re.findall(r"```python\n(.*?)```", README.read_text(), flags=re.S)
+ROOT = Path(__file__).resolve().parents[1]
+README = ROOT / "README.md"
+MAX_LINES = 250
 
 
-def test_the_training_example_runs():
-    block = next(b for b in python_blocks() if "model.learn" in b)
-    namespace: dict = {}
-    block = block.replace("total_timesteps=20_000", "total_timesteps=64")
-    block = block.replace(
-        "n_steps=250, batch_size=200, seed=0, verbose=0)",
-        "n_steps=8, batch_size=64, n_epochs=1, seed=0, verbose=0)",
-    )
-    exec(block, namespace)
-    assert namespace["model"].num_timesteps >= 64
-    assert namespace["memory"].fitted
+def text() -> str:
+    return README.read_text(encoding="utf-8")
 
 
-def test_the_third_party_backend_example_works(phobia_pair):
-    block = next(b for b in python_blocks() if "class CentroidMemory" in b)
-    namespace: dict = {}
-    exec(block, namespace)
-    fir_memory.register_backend("readme-centroid", namespace["CentroidMemory"], override=True)
-    try:
-        memory = fir_memory.create("readme-centroid", temperature=0.5)
-        report = memory.fit(phobia_pair[0], heldout=phobia_pair[1])
-        assert report.heldout_accuracy > 0.55
-    finally:
-        fir_memory.registry.unregister_backend("readme-centroid")
+def table_rows(markdown: str, header_start: str) -> list[list[str]]:
+    """The body rows of the first table whose header row starts with ``header_start``, as cells."""
+    lines = markdown.splitlines()
+    start = next(i for i, line in enumerate(lines) if line.startswith(header_start))
+    rows = []
+    for line in lines[start + 2 :]:
+        if not line.startswith("|"):
+            break
+        rows.append([cell.strip() for cell in line.strip().strip("|").split("|")])
+    return rows
 
 
-def test_the_third_party_backend_keeps_the_contract_as_the_readme_shows():
-    from fir_memory.testing import check_backend
+def study_rows(markdown: str) -> list[list[str]]:
+    return table_rows(markdown, "| condition | seeds | LavaGapS5 | Dynamic-Obstacles-Random-5x5 |")
 
-    block = next(b for b in python_blocks() if "class CentroidMemory" in b)
-    assert "from fir_memory.backend import" in block  # the kit, not the core's inner modules
-    namespace: dict = {}
-    exec(block, namespace)
-    test_block = next(b for b in python_blocks() if "check_backend(" in b)
-    assert 'check_backend("centroid")' in test_block
-    check_backend(namespace["CentroidMemory"])
-    check_backend(namespace["CentroidMemory"], temperature=0.5)
+
+def test_the_readme_is_short() -> None:
+    count = len(text().splitlines())
+    assert count <= MAX_LINES, f"README.md has {count} lines; the rest belongs under docs/"
+
+
+def test_the_two_commands_are_shown_as_they_are() -> None:
+    blocks = re.findall(r"```sh\n(.*?)```", text(), flags=re.S)
+    commands = [line.split("#")[0].strip() for block in blocks for line in block.splitlines()]
+    assert "make demo" in commands
+    assert "make test" in commands
+
+
+def test_the_own_project_install_uses_the_constraints_and_the_cpu_torch() -> None:
+    pinned = re.search(r"^TORCH := torch==(\S+)$", (ROOT / "Makefile").read_text(), flags=re.M)
+    assert pinned, "the Makefile pins torch"
+    readme = text()
+    cpu = f"pip install torch=={pinned.group(1)} --index-url https://download.pytorch.org/whl/cpu"
+    assert cpu in readme
+    assert "pip install -c constraints.txt -e . -e plugins/knn" in readme
+    assert readme.index(cpu) < readme.index("pip install -c constraints.txt")
+    assert f"torch=={pinned.group(1)}\n" in (ROOT / "constraints.txt").read_text()
+
+
+def test_there_is_one_quickstart_block() -> None:
+    blocks = re.findall(r"```python\n(.*?)```", text(), flags=re.S)
+    assert any("model.learn(" in block and ".fit(" in block for block in blocks)
+
+
+def test_the_headline_table_is_the_study_s() -> None:
+    study = (ROOT / "evaluation" / "results" / "study" / "README.md").read_text(encoding="utf-8")
+    assert study_rows(text()) == study_rows(study)
+    assert "(evaluation/results/study/README.md)" in text()
+
+
+def test_the_readme_links_every_docs_page() -> None:
+    readme = text()
+    for page in sorted((ROOT / "docs").rglob("*.md")):
+        link = page.relative_to(ROOT).as_posix()
+        assert f"({link})" in readme, f"README.md does not link {link}"
