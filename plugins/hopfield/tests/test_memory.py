@@ -10,24 +10,23 @@ import torch
 
 import fir_memory
 from fir_memory import ConfigError, PhobiaDataset, create
-from fir_memory.testing import check_backend
+from fir_memory.testing import parametrize_backend_checks
 from fir_memory_hopfield import HopfieldConfig, HopfieldMemory, retrieve
 
 # -- the backend contract (shape, range, seeds, global RNG, checkpoints, bad input, accuracy) ---------
 
 
-@pytest.mark.parametrize(
-    "config",
-    [
-        {},
+@parametrize_backend_checks(
+    "hopfield",
+    configs=[
+        {},  # trained
         {"mode": "static", "focus_sigma": 1.0},
         {"projection": "separate", "update_steps": 1, "episodes": 20},
         {"encoder": "vector", "episodes": 30, "projection_dim": 4},
     ],
-    ids=["trained", "static-focus", "separate-update", "vector"],
 )
-def test_the_backend_keeps_the_contract(config):
-    check_backend("hopfield", **config)
+def test_the_backend_keeps_the_contract(check):
+    check()  # one test per config and contract point: hopfield-create ... hopfield[encoder=vector,...]-clear
 
 
 # -- the acceptance figures ---------------------------------------------------------------
