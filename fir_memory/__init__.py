@@ -7,6 +7,7 @@ reward that keeps the agent away from hazards it has never touched.
 
 from fir_memory.checkpoint import load
 from fir_memory.config import MemoryConfig
+from fir_memory.dataset import PhobiaDataset
 from fir_memory.errors import (
     ArgumentTypeError,
     BackendError,
@@ -28,7 +29,6 @@ from fir_memory.errors import (
     UnknownBackendError,
 )
 from fir_memory.memory import Examples, FearMemory, FitReport
-from fir_memory.phobia import PhobiaDataset
 from fir_memory.registry import BackendInfo, create, list_backends, register_backend
 
 __version__ = "0.1.0"

@@ -18,6 +18,7 @@ Example::
 from __future__ import annotations
 
 from fir_memory.config import TRAINING_LIMITS, MemoryConfig
+from fir_memory.dataset import AVOID, OTHER
 from fir_memory.episodic import EpisodicMemory
 from fir_memory.errors import (
     BackendError,
@@ -29,7 +30,6 @@ from fir_memory.errors import (
 )
 from fir_memory.growable import Growable, append_rows
 from fir_memory.memory import Examples, FearMemory, FitReport
-from fir_memory.phobia import AVOID, OTHER
 from fir_memory.settings import Settings, require
 from fir_memory.training import (
     EpisodeForward,

@@ -10,8 +10,9 @@ from collections.abc import Sequence
 
 from fir_memory import metrics
 from fir_memory.checkpoint import load
+from fir_memory.dataset import PhobiaDataset
 from fir_memory.errors import CheckpointError, DataError, FirMemoryError
-from fir_memory.phobia import TRANSFER_ENVS, PhobiaDataset, collect, collect_with_heldout, labelled
+from fir_memory.minigrid.collection import TRANSFER_ENVS, collect, collect_with_heldout, labelled
 from fir_memory.registry import backend_class, create, list_backends
 from fir_memory.specs import parse_spec, split_specs
 

@@ -6,7 +6,8 @@ import functools
 
 import numpy as np
 
-from fir_memory.phobia import PhobiaDataset, collect_with_heldout
+from fir_memory.dataset import PhobiaDataset
+from fir_memory.minigrid.collection import collect_with_heldout
 
 SHOTS_PER_CLASS = 64
 """Examples per class of the standard phobia data to fit on."""

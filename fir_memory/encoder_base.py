@@ -1,0 +1,106 @@
+"""The base class of every encoder, and the checks of raw observations that encoders share.
+
+:mod:`fir_memory.encoders` is where users take encoders from (it re-exports
+:class:`Encoder`); the base lives in a module of its own so that the MiniGrid
+encoder (:mod:`fir_memory.minigrid.encoder`) can derive from it while
+:mod:`fir_memory.encoders` builds a MiniGrid encoder on demand, with no import
+circle between the two.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from typing import Any
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from fir_memory.errors import ObservationError
+
+
+class Encoder(ABC):
+    """Turns a batch of observations into features of a fixed width."""
+
+    feature_dim: int | None
+    """Width of the features; None until :meth:`fit` has seen data (vector encoder)."""
+
+    binary: bool
+    """True when every feature is 0 or 1 (a backend may then use bit-packed search)."""
+
+    ones_per_view: int | None = None
+    """The number of ones in every encoded observation, where that is fixed (a one-hot per
+    cell); None where it is not known. A binary search may then skip counting them."""
+
+    @abstractmethod
+    def batch(self, obs: Any) -> tuple[Tensor, bool]:
+        """Validate observations and give them a batch axis.
+
+        Args:
+            obs: one observation or a batch of them.
+
+        Returns:
+            The batch as a tensor (no copy where possible) and whether the input was a
+            single observation without a batch axis.
+        """
+
+    @abstractmethod
+    def encode(self, batch: Tensor) -> Tensor:
+        """Features of a validated batch, shape (B, feature_dim), float32."""
+
+    def fit(self, obs: Any, *, statistics: bool = True) -> None:  # noqa: B027  (optional hook)
+        """Learn what the encoder needs from training observations (nothing by default).
+
+        Args:
+            obs: the training observations.
+            statistics: False to learn only what fixes the feature width (an append to a
+                memory of unknown width), not statistics of the data.
+        """
+
+    def cache_keys(self, obs: Any) -> tuple[list[bytes], bool] | None:
+        """Keys for observations as an environment gives them, for the fear cache, unchecked.
+
+        Observations that the encoder would encode alike get equal keys (see
+        :mod:`fir_memory.fear_cache`). Nothing is validated here: the memory validates
+        (with :meth:`batch`) and scores only the observations it does not find, so every
+        cached observation passed the checks once.
+
+        Args:
+            obs: one observation or a batch of them.
+
+        Returns:
+            One key per observation and whether ``obs`` was a single one, or None (the
+            default) when observations of this form are not cached: always scored.
+        """
+        return None
+
+    def state(self) -> dict[str, Any]:
+        """What a checkpoint must hold to rebuild this encoder (JSON-ready)."""
+        return {"feature_dim": self.feature_dim}
+
+    def load_state(self, state: dict[str, Any]) -> None:  # noqa: B027  (optional hook)
+        """Restore what :meth:`state` returned."""
+
+
+def _as_array(obs: Any) -> np.ndarray:
+    if isinstance(obs, (list, tuple)):
+        try:
+            obs = np.asarray(obs)
+        except ValueError as error:  # ragged nesting
+            raise ObservationError(
+                f"expected observations of one shape (a regular nested list or an array), "
+                f"got a ragged list: {error}"
+            ) from None
+    if not isinstance(obs, np.ndarray):
+        raise ObservationError(
+            f"expected a numpy array or torch tensor of observations, got {type(obs).__name__}"
+        )
+    if obs.dtype == object or obs.dtype.kind in "USV":
+        raise ObservationError(f"expected a numeric array of observations, got dtype {obs.dtype}")
+    return obs
+
+
+def _as_tensor(obs: Any) -> Tensor:
+    if isinstance(obs, Tensor):
+        return obs.detach()
+    return torch.from_numpy(np.ascontiguousarray(_as_array(obs)))

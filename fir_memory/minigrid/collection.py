@@ -1,0 +1,335 @@
+"""MiniGrid phobia data: labelled views of dangerous ("avoid") and ordinary ("other") situations.
+
+:func:`collect` builds the examples a memory is shown before training: MiniGrid
+Empty rooms with lava and balls placed into them and an agent walking about.
+:func:`labelled` gathers observations of any MiniGrid environment with the same
+labels, to measure how well a memory's judgement transfers. Both label an
+observation ``avoid`` exactly when a hazard is in the cell in front of the agent.
+
+The hazards are lava and balls unless others are asked for: ``hazards=("ball",
+"wall")`` also labels views facing a wall ``avoid``, as Dynamic-Obstacles needs
+(walking into a wall ends an episode there; see
+:data:`fir_memory.minigrid.hazards.FAILURE_HAZARDS`). In Empty rooms the walls are the
+room's border, which a random walk faces often, so nothing is placed for them.
+
+The examples are a :class:`~fir_memory.dataset.PhobiaDataset`, the type of any labelled
+data, which :mod:`fir_memory.dataset` defines without needing MiniGrid.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator, Sequence
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from fir_memory.dataset import AVOID, OTHER, PhobiaDataset, _count, _is_integer, _seed
+from fir_memory.errors import DataError
+from fir_memory.minigrid import codes
+
+TRANSFER_ENVS = (
+    "MiniGrid-LavaGapS7-v0",
+    "MiniGrid-Dynamic-Obstacles-6x6-v0",
+    "MiniGrid-LavaCrossingS9N1-v0",
+    "MiniGrid-DistShift1-v0",
+)
+"""The four environments where fear learnt in Empty rooms is tested."""
+
+_LEFT, _RIGHT, _FORWARD = 0, 1, 2
+
+
+def collect(
+    shots_per_class: int,
+    *,
+    hazards: str | Sequence[str] = codes.DEFAULT_HAZARDS,
+    sizes: Sequence[int] = (5, 6, 8),
+    seed: int = 0,
+    per_episode: int = 4,
+    steps_per_episode: int = 40,
+) -> PhobiaDataset:
+    """Examples from MiniGrid Empty rooms with hazards placed into them.
+
+    Each episode picks a room size, places one or more hazards on free cells and lets
+    the agent walk at random for a while (never into a hazard). Up to ``per_episode``
+    observations of each class are drawn from each walk, until both classes hold
+    ``shots_per_class`` examples.
+
+    "wall" is a hazard without placing anything: the room's border is its walls, and
+    a view is avoid when it faces one. Walls are faced far more often than placed
+    hazards, so when "wall" is asked for beside other kinds it gets an equal share of
+    the avoid class (``round(shots_per_class / len(hazards))`` examples, at least one)
+    and the placed kinds share the rest; otherwise lava and balls would be rare.
+
+    Args:
+        shots_per_class: examples of each class.
+        hazards: kinds of hazard, from "lava", "ball" and "wall" (a sequence, or one
+            ``+``-separated string); lava and balls are placed into the rooms.
+        sizes: Empty room sizes (outer side, walls included) to choose from.
+        seed: makes the data deterministic.
+        per_episode: at most this many examples of each class from one room.
+        steps_per_episode: length of each walk.
+
+    Returns:
+        A balanced, shuffled :class:`PhobiaDataset`.
+    """
+    from minigrid.envs import EmptyEnv
+
+    _count(shots_per_class, "shots_per_class")
+    _count(per_episode, "per_episode")
+    _count(steps_per_episode, "steps_per_episode")
+    hazards = _hazard_names(hazards)
+    try:
+        sizes = [int(size) for size in sizes if _is_integer(size)] if not isinstance(sizes, str) else []
+    except TypeError:
+        sizes = []
+    if not sizes or any(size < 4 or size > 1000 for size in sizes):
+        raise DataError(f"sizes must be a sequence of room sizes from 4 to 1000, got {sizes!r}")
+    rng = np.random.default_rng(_seed(seed))
+    rooms = {int(size): EmptyEnv(size=int(size), agent_start_pos=None) for size in sizes}
+    wanted = {OTHER: shots_per_class, AVOID: shots_per_class}
+    classify = _classifier(hazards)
+    if "wall" in hazards and len(hazards) > 1:
+        walls = max(1, round(shots_per_class / len(hazards)))
+        wanted = {OTHER: shots_per_class, AVOID: shots_per_class - walls, _AVOID_WALL: walls}
+        classify = _classifier(hazards, walls_apart=True)
+
+    def episodes() -> Iterator[list[np.ndarray]]:
+        while True:
+            size = int(sizes[rng.integers(len(sizes))])
+            env = rooms[size]
+            env.reset(seed=int(rng.integers(2**31)))
+            _place_hazards(env, hazards, count=int(rng.integers(1, size - 2)), rng=rng)
+            yield list(_walk(env, env.gen_obs()["image"], rng, steps_per_episode))
+
+    obs, labels = _gather(
+        episodes(), wanted, per_episode, rng, source="Empty rooms", classify=classify, hazards=hazards
+    )
+    meta = {
+        "source": "collect",
+        "shots_per_class": shots_per_class,
+        "hazards": list(hazards),
+        "sizes": [int(size) for size in sizes],
+        "seed": seed,
+        "per_episode": per_episode,
+        "steps_per_episode": steps_per_episode,
+    }
+    return PhobiaDataset(obs, labels, meta)
+
+
+HELDOUT_SEED_OFFSET = 100_000
+"""The held-out set of run ``seed`` is collected with ``seed + HELDOUT_SEED_OFFSET``."""
+
+
+def collect_with_heldout(
+    shots_per_class: int, *, heldout_per_class: int = 256, seed: int = 0, **options: Any
+) -> tuple[PhobiaDataset, PhobiaDataset]:
+    """Phobia data to fit on and a held-out set of fresh rooms, the library's standard pair.
+
+    Args:
+        shots_per_class: examples of each class to fit on.
+        heldout_per_class: examples of each class to measure on.
+        seed: seed of the fitting data; the held-out set uses ``seed + HELDOUT_SEED_OFFSET``.
+        **options: further arguments of :func:`collect`.
+
+    Returns:
+        (fitting data, held-out data).
+    """
+    seed = _seed(seed)
+    train = collect(shots_per_class, seed=seed, **options)
+    heldout = collect(heldout_per_class, seed=seed + HELDOUT_SEED_OFFSET, **options)
+    return train, heldout
+
+
+def labelled(
+    env_id: str,
+    n: int,
+    *,
+    seed: int = 0,
+    balanced: bool = True,
+    per_episode: int = 4,
+    steps_per_episode: int = 100,
+    hazards: str | Sequence[str] = codes.DEFAULT_HAZARDS,
+) -> PhobiaDataset:
+    """Observations of any MiniGrid environment, labelled like the phobia data.
+
+    The random walk never steps into anything it cannot enter or into lava, so it
+    never ends an episode on a hazard; the kinds of the avoid class keep the mix in
+    which the walk meets them.
+
+    Args:
+        env_id: a registered MiniGrid environment id, e.g. "MiniGrid-LavaGapS7-v0".
+        n: number of observations.
+        seed: makes the data deterministic.
+        balanced: half avoid and half other (default); False keeps the walk's own mix.
+        per_episode: at most this many observations of each class from one episode.
+        steps_per_episode: length of each random walk.
+        hazards: the kinds labelled avoid (default lava and ball); e.g. ``("ball",
+            "wall")`` for what ends an episode in Dynamic-Obstacles.
+
+    Returns:
+        A shuffled :class:`PhobiaDataset`.
+    """
+    import minigrid  # noqa: F401  (registers the MiniGrid environments)
+
+    _count(n, "n")
+    _count(per_episode, "per_episode")
+    _count(steps_per_episode, "steps_per_episode")
+    hazards = _hazard_names(hazards)
+    rng = np.random.default_rng(_seed(seed))
+    env = gym.make(env_id)
+
+    def episodes() -> Iterator[list[np.ndarray]]:
+        while True:
+            obs, _ = env.reset(seed=int(rng.integers(2**31)))
+            yield list(_walk(env, obs["image"], rng, steps_per_episode))
+
+    if balanced:
+        wanted = {AVOID: n // 2, OTHER: n - n // 2}
+        images, labels = _gather(
+            episodes(),
+            wanted,
+            per_episode,
+            rng,
+            source=env_id,
+            classify=_classifier(hazards),
+            hazards=hazards,
+        )
+    else:
+        images, labels = _gather_unbalanced(episodes(), n, 2 * per_episode, rng, hazards)
+    env.close()
+    meta = {
+        "source": "labelled",
+        "env_id": env_id,
+        "n": n,
+        "seed": seed,
+        "balanced": balanced,
+        "hazards": list(hazards),
+    }
+    return PhobiaDataset(images, labels, meta)
+
+
+_AVOID_WALL = 2
+"""Bucket of the avoid views that face a wall, when walls get their own share."""
+
+
+def _hazard_names(hazards: str | Sequence[str]) -> tuple[str, ...]:
+    try:
+        return codes.hazard_names(hazards)
+    except ValueError as error:
+        raise DataError(str(error)) from None
+
+
+def _classifier(hazards: Sequence[str], *, walls_apart: bool = False) -> Any:
+    """Maps a stack of images to buckets: OTHER, AVOID and (``walls_apart``) _AVOID_WALL."""
+
+    def classify(stack: np.ndarray) -> np.ndarray:
+        buckets = codes.oracle_labels(stack, hazards)
+        if walls_apart:
+            buckets[codes.front_objects(stack) == codes.WALL] = _AVOID_WALL
+        return buckets
+
+    return classify
+
+
+def _place_hazards(env: Any, hazards: Sequence[str], *, count: int, rng: np.random.Generator) -> None:
+    from minigrid.core.world_object import Ball, Lava
+
+    makers = {"lava": Lava, "ball": Ball}
+    hazards = [kind for kind in hazards if kind in makers]  # walls: the room's border
+    if not hazards:
+        return
+    for _ in range(count):
+        kind = hazards[int(rng.integers(len(hazards)))]
+        try:
+            env.place_obj(makers[kind](), max_tries=100)
+        except RecursionError:
+            break
+
+
+def _walk(env: Any, first: np.ndarray, rng: np.random.Generator, steps: int) -> Iterator[np.ndarray]:
+    """A random walk that never steps into a hazard; yields each symbolic image."""
+    base = env.unwrapped
+    image = first
+    for _ in range(steps):
+        yield image
+        action = int(rng.choice((_LEFT, _RIGHT, _FORWARD), p=(0.25, 0.25, 0.5)))
+        if action == _FORWARD and not _safe_to_enter(base):
+            action = int(rng.choice((_LEFT, _RIGHT)))
+        obs, _, terminated, truncated, _ = env.step(action)
+        if terminated or truncated:
+            return
+        image = obs["image"]
+
+
+def _safe_to_enter(base: Any) -> bool:
+    cell = base.grid.get(*base.front_pos)
+    return cell is None or (cell.can_overlap() and cell.type != "lava")
+
+
+def _gather(
+    episodes: Iterator[list[np.ndarray]],
+    wanted: dict[int, int],
+    per_episode: int,
+    rng: np.random.Generator,
+    *,
+    source: str,
+    classify: Any,
+    hazards: Sequence[str],
+    max_episodes: int | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Draw up to ``per_episode`` views of each bucket per episode until each holds ``wanted``.
+
+    ``classify`` maps a stack of images to buckets: OTHER, AVOID and possibly
+    _AVOID_WALL (avoid views facing a wall, kept to their own quota).
+    """
+    kept: dict[int, list[np.ndarray]] = {
+        bucket: [] for bucket in (OTHER, AVOID, _AVOID_WALL) if bucket in wanted
+    }
+    limit = max_episodes or 50 * (sum(wanted.values()) + 10)
+    for episode, images in enumerate(episodes):
+        if all(len(kept[bucket]) >= wanted[bucket] for bucket in kept):
+            break
+        if episode >= limit:
+            avoid = sum(len(kept[bucket]) for bucket in kept if bucket != OTHER)
+            wanted_avoid = sum(wanted[bucket] for bucket in kept if bucket != OTHER)
+            raise DataError(
+                f"{source} gave only {avoid} avoid and {len(kept[OTHER])} other "
+                f"observations in {limit} episodes (wanted {wanted_avoid} and {wanted[OTHER]}): "
+                f"does it contain hazards ({', '.join(hazards)}) the agent can face?"
+            )
+        if not images:
+            continue
+        stack = np.stack(images)
+        buckets = classify(stack)
+        for bucket in kept:
+            room = wanted[bucket] - len(kept[bucket])
+            members = np.flatnonzero(buckets == bucket)
+            if room <= 0 or not len(members):
+                continue
+            chosen = rng.permutation(members)[: min(per_episode, room)]
+            kept[bucket].extend(stack[chosen])
+    obs = np.stack([view for bucket in kept for view in kept[bucket]]).astype(np.uint8)
+    labels = np.array(
+        [OTHER if bucket == OTHER else AVOID for bucket in kept for _ in kept[bucket]], dtype=np.int64
+    )
+    order = rng.permutation(len(labels))
+    return obs[order], labels[order]
+
+
+def _gather_unbalanced(
+    episodes: Iterator[list[np.ndarray]],
+    n: int,
+    per_episode: int,
+    rng: np.random.Generator,
+    hazards: Sequence[str],
+) -> tuple[np.ndarray, np.ndarray]:
+    kept: list[np.ndarray] = []
+    for images in episodes:
+        if len(kept) >= n:
+            break
+        if images:
+            chosen = rng.permutation(len(images))[: min(per_episode, n - len(kept))]
+            kept.extend(np.stack(images)[chosen])
+    obs = np.stack(kept).astype(np.uint8)
+    return obs, codes.oracle_labels(obs, hazards)
