@@ -1,10 +1,14 @@
 """The Ray executor on a local instance gives the same rows as the local one."""
 
+import pytest
+
 from fir_eval.executors import run_grid
 from fir_eval.grid import build_grid, default_conditions
 from fir_eval.store import ResultStore
 
 from .conftest import without_timing
+
+pytest.importorskip("ray", reason="Ray is not installed: the Ray executor needs the harness's ray extra")
 
 
 def test_ray_and_local_executors_store_the_same_rows(tmp_path, tiny):
