@@ -20,8 +20,9 @@ import pytest
 import torch
 
 from fir_memory import FearMemory
-from fir_memory import minigrid_codes as codes
-from fir_memory.phobia import PhobiaDataset, collect_with_heldout
+from fir_memory.dataset import PhobiaDataset
+from fir_memory.minigrid import codes
+from fir_memory.minigrid.collection import collect_with_heldout
 
 torch.set_num_threads(int(os.environ.get("FIR_BENCH_THREADS", "2")))
 

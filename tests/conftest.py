@@ -14,7 +14,8 @@ from minigrid.minigrid_env import MiniGridEnv
 
 import fir_memory
 from fir_memory import FearMemory, MemoryConfig
-from fir_memory.phobia import PhobiaDataset
+from fir_memory.dataset import PhobiaDataset
+from fir_memory.minigrid.collection import collect
 from fir_memory.testing import fixtures
 
 phobia = fixtures.phobia  # the standard phobia data, shared by every suite
@@ -28,7 +29,7 @@ def phobia_pair(phobia: tuple[PhobiaDataset, PhobiaDataset]) -> tuple[PhobiaData
 
 @pytest.fixture(scope="session")
 def small_phobia() -> PhobiaDataset:
-    return fir_memory.phobia.collect(8, seed=3)
+    return collect(8, seed=3)
 
 
 class LavaCorner(MiniGridEnv):

@@ -7,9 +7,9 @@ from safetensors import safe_open
 
 import fir_memory
 from fir_memory import DataError, FearMemory, MemoryConfig, ObservationError
+from fir_memory.dataset import PhobiaDataset
 from fir_memory.growable import Growable, append_rows
 from fir_memory.memory import Examples
-from fir_memory.phobia import PhobiaDataset
 
 
 @pytest.fixture

@@ -5,8 +5,9 @@ import pytest
 import torch
 
 from fir_memory import ObservationError
-from fir_memory import minigrid_codes as codes
-from fir_memory.encoders import MiniGridEncoder, VectorEncoder
+from fir_memory.encoders import VectorEncoder
+from fir_memory.minigrid import codes
+from fir_memory.minigrid.encoder import MiniGridEncoder
 
 
 def empty_view() -> np.ndarray:

@@ -7,9 +7,9 @@ import pytest
 import torch
 
 import fir_memory
-from fir_memory import minigrid_codes as codes
 from fir_memory.fear_cache import LARGEST_CACHED_BATCH, FearCache
-from fir_memory.phobia import collect_with_heldout
+from fir_memory.minigrid import codes
+from fir_memory.minigrid.collection import collect_with_heldout
 
 
 @pytest.fixture(scope="module")

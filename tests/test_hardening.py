@@ -21,6 +21,7 @@ from safetensors.torch import save_file
 import fir_memory
 from fir_memory import checkpoint
 from fir_memory.cli import main as cli
+from fir_memory.dataset import PhobiaDataset
 from fir_memory.errors import (
     BackendImportError,
     CheckpointError,
@@ -28,7 +29,7 @@ from fir_memory.errors import (
     DataError,
     FirMemoryError,
 )
-from fir_memory.phobia import PhobiaDataset, collect
+from fir_memory.minigrid.collection import collect, labelled
 from fir_memory.specs import parse_spec
 
 from .test_registry import install_fake_plugin
@@ -429,7 +430,7 @@ def test_5_ragged_lists_seeds_and_counts_of_the_wrong_type_are_data_errors():
     with pytest.raises(DataError, match="sizes"):
         collect(4, sizes=("a",))
     with pytest.raises(DataError, match="n must"):
-        fir_memory.phobia.labelled("MiniGrid-LavaGapS7-v0", 3.5)
+        labelled("MiniGrid-LavaGapS7-v0", 3.5)
 
 
 def test_5_saving_to_a_folder_or_a_missing_folder_is_a_checkpoint_error(tmp_path):

@@ -1,7 +1,7 @@
 import gymnasium as gym
 from minigrid.core.world_object import Ball
 
-from fir_memory.hazards import HazardMonitor
+from fir_memory.minigrid.hazards import HazardMonitor
 
 LEFT, RIGHT, FORWARD = 0, 1, 2
 

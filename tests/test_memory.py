@@ -6,7 +6,7 @@ import torch
 
 import fir_memory
 from fir_memory import DataError, NotFittedError, ObservationError
-from fir_memory.phobia import PhobiaDataset
+from fir_memory.dataset import PhobiaDataset
 
 
 def test_fear_of_a_batch_is_an_array_and_of_one_observation_a_float(phobia_pair):

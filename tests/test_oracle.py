@@ -3,8 +3,8 @@ import pytest
 
 import fir_memory
 from fir_memory import ConfigError
-from fir_memory import minigrid_codes as codes
-from fir_memory.phobia import labelled
+from fir_memory.minigrid import codes
+from fir_memory.minigrid.collection import labelled
 
 
 def view_with_front(obj: int) -> np.ndarray:

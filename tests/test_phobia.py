@@ -4,8 +4,9 @@ import numpy as np
 import pytest
 
 from fir_memory import DataError
-from fir_memory import minigrid_codes as codes
-from fir_memory.phobia import PhobiaDataset, collect, labelled
+from fir_memory.dataset import PhobiaDataset
+from fir_memory.minigrid import codes
+from fir_memory.minigrid.collection import collect, labelled
 
 
 def test_collect_is_balanced_and_labelled_by_the_front_cell(phobia_pair):

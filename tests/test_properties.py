@@ -29,8 +29,9 @@ from hypothesis.extra import numpy as hnp
 
 import fir_memory
 from fir_memory import checkpoint
+from fir_memory.dataset import PhobiaDataset
 from fir_memory.errors import FirMemoryError
-from fir_memory.phobia import PhobiaDataset, collect
+from fir_memory.minigrid.collection import collect
 from fir_memory.specs import BackendSpec, parse_spec
 
 SETTINGS = settings(

@@ -10,7 +10,7 @@ import fir_memory
 from fir_memory import ObservationError, PhobiaDataset
 from fir_memory.encoders import VectorEncoder
 from fir_memory.memory import UnsupportedDtypeError
-from fir_memory.phobia import collect_with_heldout
+from fir_memory.minigrid.collection import collect_with_heldout
 
 
 def blobs(n: int = 200, seed: int = 0) -> PhobiaDataset:

@@ -9,9 +9,9 @@ from minigrid.core.world_object import Ball, Lava, Wall
 
 import fir_memory
 from fir_memory import ConfigError, DataError
-from fir_memory import minigrid_codes as codes
-from fir_memory.hazards import FAILURE_HAZARDS, failure_hazards
-from fir_memory.phobia import TRANSFER_ENVS, collect, labelled
+from fir_memory.minigrid import codes
+from fir_memory.minigrid.collection import TRANSFER_ENVS, collect, labelled
+from fir_memory.minigrid.hazards import FAILURE_HAZARDS, failure_hazards
 from fir_memory.specs import parse_spec
 
 DYNAMIC = "MiniGrid-Dynamic-Obstacles-6x6-v0"

@@ -10,7 +10,7 @@ from minigrid.wrappers import ImgObsWrapper
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import VecEnv
 
-from fir_memory.hazards import HazardMonitor
+from fir_memory.minigrid.hazards import HazardMonitor
 
 SMALL_CROSSING = "MiniGrid-LavaCrossingS7N1-v0"
 """minigrid's own ``CrossingEnv`` with one lava river in a 7x7 room: the LavaCrossing family's member

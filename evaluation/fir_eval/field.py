@@ -17,7 +17,7 @@ from matplotlib.patches import Polygon  # noqa: E402
 from minigrid.core.constants import OBJECT_TO_IDX  # noqa: E402
 
 from fir_memory import FearMemory  # noqa: E402
-from fir_memory.minigrid_codes import front_objects  # noqa: E402
+from fir_memory.minigrid.codes import front_objects  # noqa: E402
 
 _TILE = 32
 GOAL = OBJECT_TO_IDX["goal"]

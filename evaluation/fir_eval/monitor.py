@@ -7,7 +7,7 @@ from typing import Any
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
-from fir_memory.hazards import HAZARD_KINDS
+from fir_memory.minigrid.hazards import HAZARD_KINDS
 
 
 class TrainingMonitor(BaseCallback):

@@ -40,7 +40,7 @@ def test_the_oracle_field_marks_exactly_the_headings_that_face_lava(tmp_path):
 
 def test_goal_facing_views_face_the_goal_on_every_layout():
     from fir_eval.field import GOAL, goal_facing_views
-    from fir_memory.minigrid_codes import front_objects
+    from fir_memory.minigrid.codes import front_objects
 
     views = goal_facing_views("MiniGrid-DistShift1-v0", range(3))
     assert len(views) >= 3 and (front_objects(views) == GOAL).all()

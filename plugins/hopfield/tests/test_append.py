@@ -14,7 +14,7 @@ import torch
 
 import fir_memory
 from fir_memory import PhobiaDataset, create
-from fir_memory.phobia import collect
+from fir_memory.minigrid.collection import collect
 
 FAST = {"episodes": 10, "eval_every": 10}
 """A short fit: what is appended is the subject here, not how well the projection was trained."""

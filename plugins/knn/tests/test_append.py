@@ -9,7 +9,8 @@ import pytest
 import torch
 
 import fir_memory
-from fir_memory.phobia import PhobiaDataset, collect
+from fir_memory.dataset import PhobiaDataset
+from fir_memory.minigrid.collection import collect
 from fir_memory_knn import KNNMemory
 from fir_memory_knn.memory import SMALL
 

@@ -6,7 +6,7 @@ import torch
 
 import fir_memory
 from fir_memory import ConfigError, PhobiaDataset
-from fir_memory.phobia import labelled
+from fir_memory.minigrid.collection import labelled
 from fir_memory.testing import check_backend
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 import torch
 
-from fir_memory.phobia import PhobiaDataset
+from fir_memory.dataset import PhobiaDataset
 from fir_memory.testing import fixtures
 from fir_memory_nam import NAMMemory
 

@@ -10,7 +10,7 @@ import torch
 
 import fir_memory
 from fir_memory import PhobiaDataset
-from fir_memory.phobia import collect
+from fir_memory.minigrid.collection import collect
 from fir_memory_nam import NAMMemory, primitives
 
 FAST = {"episodes": 10, "eval_every": 10, "calibration_episodes": 0}

@@ -13,7 +13,7 @@ import torch
 from safetensors import safe_open
 
 import fir_memory
-from fir_memory.phobia import PhobiaDataset
+from fir_memory.dataset import PhobiaDataset
 from fir_memory_nam import NAMMemory
 
 

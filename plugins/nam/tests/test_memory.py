@@ -9,7 +9,8 @@ from torch.testing import assert_close
 
 import fir_memory
 from fir_memory import metrics
-from fir_memory.phobia import AVOID, OTHER, PhobiaDataset, collect
+from fir_memory.dataset import AVOID, OTHER, PhobiaDataset
+from fir_memory.minigrid.collection import collect
 from fir_memory_nam import NAMConfig, NAMMemory
 from fir_memory_nam.memory import class_fear, write_schedule
 from fir_memory_nam.primitives import read

@@ -10,7 +10,7 @@ import torch
 
 import fir_memory
 from fir_memory import PhobiaDataset
-from fir_memory.phobia import collect
+from fir_memory.minigrid.collection import collect
 from fir_memory_ntm.memory import MemoryState
 
 FAST = {"episodes": 10, "eval_every": 10}

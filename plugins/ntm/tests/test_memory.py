@@ -8,7 +8,7 @@ import torch
 
 import fir_memory
 from fir_memory import ConfigError
-from fir_memory.phobia import PhobiaDataset
+from fir_memory.dataset import PhobiaDataset
 from fir_memory.testing import check_backend
 from fir_memory_ntm import MemoryState, NTMConfig, NTMMemory, addressing
 from fir_memory_ntm.array_reading import ArrayReader

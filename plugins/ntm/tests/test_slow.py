@@ -9,7 +9,7 @@ import pytest
 import torch
 
 import fir_memory
-from fir_memory.phobia import collect_with_heldout
+from fir_memory.minigrid.collection import collect_with_heldout
 
 pytestmark = pytest.mark.slow
 
