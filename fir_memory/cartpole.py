@@ -9,15 +9,23 @@ nearly every label: such a policy rarely takes the cart past 2). This is the tas
 reports for dense observations, and a worked example of fitting a memory on
 one's own data: the result is an ordinary :class:`~fir_memory.PhobiaDataset` of
 (N, 4) float vectors for ``encoder="vector"``.
+
+This module is the task's data only. The command that compares backends on it,
+formerly ``python -m fir_memory.cartpole``, is the example
+``examples/cartpole_danger.py`` of the repository::
+
+    python examples/cartpole_danger.py --backends knn,hopfield --seeds 0 1 2 3 4
 """
 
 from __future__ import annotations
 
+import sys
+
 import gymnasium as gym
 import numpy as np
 
+from fir_memory.dataset import AVOID, OTHER, PhobiaDataset
 from fir_memory.errors import DataError
-from fir_memory.phobia import AVOID, OTHER, PhobiaDataset
 
 ANGLE_LIMIT = 0.12
 """Pole angle (rad) beyond which a state is feared."""
@@ -89,63 +97,5 @@ def danger_pair(
     return danger_dataset(shots_per_class, seed=seed), danger_dataset(heldout_per_class, seed=seed + 100_000)
 
 
-def compare(specs: str, seeds: list[int], shots_per_class: int = 64) -> list[dict[str, object]]:
-    """Held-out accuracy of each backend spec on the CartPole danger task, per seed.
-
-    Args:
-        specs: comma-separated backend specs, e.g. ``"knn,hopfield[mode=static]"``; each gets
-            ``encoder="vector"``.
-        seeds: the seeds; each fits on :func:`danger_pair` of that seed, with that fit seed.
-        shots_per_class: examples per class to fit on (256 per class are held out).
-
-    Returns:
-        One row per spec: its label, the accuracy per seed, their mean and the median fit seconds.
-    """
-    import statistics
-
-    from fir_memory.registry import create
-    from fir_memory.specs import split_specs
-
-    pairs = {seed: danger_pair(shots_per_class, seed=seed) for seed in seeds}
-    rows: list[dict[str, object]] = []
-    for spec in split_specs(specs):
-        accuracies, seconds = [], []
-        for seed in seeds:
-            memory = create(spec.name, **{**spec.config, "encoder": "vector"})
-            report = memory.fit(pairs[seed][0], heldout=pairs[seed][1], seed=seed)
-            accuracies.append(report.heldout_accuracy)
-            seconds.append(report.seconds)
-        rows.append(
-            {
-                "backend": spec.label,
-                "accuracy": accuracies,
-                "mean": statistics.fmean(accuracies),
-                "fit_seconds": statistics.median(seconds),
-            }
-        )
-    return rows
-
-
-def main(argv: list[str] | None = None) -> None:
-    """``python -m fir_memory.cartpole --backends knn,hopfield --seeds 0 1 2 3 4``: a Markdown table."""
-    import argparse
-
-    import torch
-
-    parser = argparse.ArgumentParser(description="held-out accuracy on the CartPole danger task")
-    parser.add_argument("--backends", default="knn,hopfield,ntm,nam", help="comma-separated backend specs")
-    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
-    parser.add_argument("--shots", type=int, default=64, help="examples per class to fit on")
-    args = parser.parse_args(argv)
-    torch.set_num_threads(1)
-    seeds = ", ".join(str(seed) for seed in args.seeds)
-    print(f"| backend | held-out accuracy, seeds {seeds} | mean | fit s |")
-    print("| --- | --- | --- | --- |")
-    for row in compare(args.backends, args.seeds, args.shots):
-        accuracies = " / ".join(f"{value:.3f}" for value in row["accuracy"])  # type: ignore[attr-defined]
-        mean, seconds = row["mean"], row["fit_seconds"]
-        print(f"| {row['backend']} | {accuracies} | {mean:.3f} | {seconds:.1f} |", flush=True)
-
-
 if __name__ == "__main__":
-    main()
+    sys.exit("python -m fir_memory.cartpole moved out of the library: run python examples/cartpole_danger.py")
