@@ -23,10 +23,10 @@ from fir_eval.field import goal_facing_views
 from fir_eval.grid import ORACLE, Cell
 from fir_eval.monitor import TrainingMonitor
 from fir_eval.policy import MinigridFeaturesExtractor
-from fir_memory.hazards import failure_hazards
 from fir_memory.metrics import accuracy, balanced_accuracy, roc_auc
-from fir_memory.minigrid_codes import hazard_names
-from fir_memory.phobia import collect_with_heldout, labelled
+from fir_memory.minigrid.codes import hazard_names
+from fir_memory.minigrid.collection import collect_with_heldout, labelled
+from fir_memory.minigrid.hazards import failure_hazards
 from fir_memory.registry import create, list_backends
 from fir_memory.wrappers.sb3 import FearExperience, FearLagrangian, FearShield
 

@@ -69,6 +69,7 @@ def wrap(
     max_reward: float | None = None,
     update_every: int | None = None,
     seed: int = 0,
+    wrappers: ModuleType | None = None,
 ) -> Any:
     """Put the forms of ``spec`` on ``env`` in their order: signal, shield, experience, reward, lagrangian.
 
@@ -85,6 +86,9 @@ def wrap(
         update_every: environment steps between the Lagrangian's updates (needed with ``lagrangian``;
             PPO: ``n_steps * n_envs``).
         seed: seeds the shield's trials and experience's reservoir.
+        wrappers: the flavour's module (or a namespace) of the five classes; None: the one for ``env``
+            (:func:`flavour`). :func:`fir_memory.testing.check_fear_wrappers` passes its own, so that a
+            flavour can be checked before it is one of the three.
 
     Returns:
         The wrapped env, of the same flavour.
@@ -92,30 +96,8 @@ def wrap(
     Raises:
         ConfigError: a bad spec, fear forms without a memory, a Lagrangian without ``update_every``.
     """
-    return build(flavour(env), env, memory, spec, scale=scale, mode=mode, tau=tau, gamma=gamma,
-                 max_reward=max_reward, update_every=update_every, seed=seed)  # fmt: skip
-
-
-def build(
-    wrappers: ModuleType,
-    env: Any,
-    memory: FearMemory | None,
-    spec: str | FearForms,
-    *,
-    scale: float = DEFAULT_SCALE,
-    mode: FearMode = "barrier",
-    tau: float = 0.0,
-    gamma: float = 0.99,
-    max_reward: float | None = None,
-    update_every: int | None = None,
-    seed: int = 0,
-) -> Any:
-    """:func:`wrap` with the flavour given: ``wrappers`` is a module (or namespace) of the five classes.
-
-    :func:`fir_memory.testing.check_fear_wrappers` builds its stacks with it, so that a
-    flavour can be checked before it is one of the three.
-    """
     forms = parse(spec)
+    wrappers = wrappers or flavour(env)
     if forms.fears:
         if memory is None:
             raise ConfigError(f"the forms {str(forms)!r} read a memory's fear: pass a fitted memory")

@@ -30,7 +30,7 @@ import torch
 from fir_memory.config import MemoryConfig
 from fir_memory.dataset import AVOID, OTHER, PhobiaDataset
 from fir_memory.errors import ConfigError, FirMemoryError, NotResetError
-from fir_memory.forms.stack import build
+from fir_memory.forms.stack import wrap
 from fir_memory.memory import Examples, FearMemory
 from fir_memory.registry import register_backend, unregister_backend
 
@@ -217,10 +217,18 @@ def _shielded(spec: str) -> bool:
     return spec.startswith("shield")
 
 
+def _stack(flavour: ModuleType, env: Any, spec: str) -> Any:
+    """The stack of ``spec`` on ``env`` built with the flavour's classes, over a fresh corridor memory."""
+    return wrap(env, corridor_memory(), spec, wrappers=flavour, **SETTINGS)
+
+
 def run_env(flavour: ModuleType, spec: str, actions: np.ndarray) -> _Run:
     """Drive one gymnasium env per column of ``actions`` (reset by hand when its episode ends)."""
     run = _Run()
-    envs = [build(flavour, Corridor(), corridor_memory(), spec, **SETTINGS) for _ in range(actions.shape[1])]
+    envs = [
+        wrap(Corridor(), corridor_memory(), spec, wrappers=flavour, **SETTINGS)
+        for _ in range(actions.shape[1])
+    ]
     for env in envs:
         env.reset(seed=0)
     for row in actions:
@@ -247,7 +255,9 @@ def run_sb3(flavour: ModuleType, spec: str, actions: np.ndarray) -> _Run:
     from stable_baselines3.common.vec_env import DummyVecEnv
 
     run = _Run()
-    venv = build(flavour, DummyVecEnv([Corridor] * actions.shape[1]), corridor_memory(), spec, **SETTINGS)
+    venv = wrap(
+        DummyVecEnv([Corridor] * actions.shape[1]), corridor_memory(), spec, wrappers=flavour, **SETTINGS
+    )
     venv.reset()
     for row in actions:
         if _shielded(spec):
@@ -268,7 +278,7 @@ def run_vector(flavour: ModuleType, spec: str, actions: np.ndarray) -> _Run:
 
     run = _Run()
     envs = SyncVectorEnv([Corridor] * actions.shape[1], autoreset_mode=AutoresetMode.SAME_STEP)
-    envs = build(flavour, envs, corridor_memory(), spec, **SETTINGS)
+    envs = _stack(flavour, envs, spec)
     envs.reset(seed=0)
     for row in actions:
         if _shielded(spec):
@@ -361,7 +371,7 @@ def _check_errors(name: str, flavour: ModuleType) -> None:
         "sb3": lambda n: DummyVecEnv([Corridor] * n),
         "vector": lambda n: SyncVectorEnv([Corridor] * n),
     }[name]
-    shielded = lambda n: build(flavour, make(n), corridor_memory(), f"{SHIELD}]+reward")  # noqa: E731
+    shielded = lambda n: _stack(flavour, make(n), f"{SHIELD}]+reward")  # noqa: E731
     single = name == "env"
     env = shielded(BATCH)
     step = (lambda: env.step(FORWARD)) if single else (lambda: env.step(np.ones(BATCH, dtype=np.int64)))

@@ -23,25 +23,8 @@ import gymnasium as gym
 import numpy as np
 
 from fir_memory.errors import NotResetError
-from fir_memory.forms.experience import (
-    ExperienceSettings,
-    ExperienceStep,
-    FailurePredicate,
-    default_failure,
-)
-from fir_memory.forms.lagrangian import LagrangianPrice, LagrangianSettings
-from fir_memory.forms.schedule import CONSTANT, FearSchedule
-from fir_memory.forms.shaping import FearMode, FearShaping, RewardAccount
-from fir_memory.forms.shield import ShieldCost, ShieldRule, ShieldStep
-from fir_memory.memory import FearMemory
-from fir_memory.wrappers.common import (
-    INTRINSIC,
-    MasksFromBelow,
-    check_fitted,
-    observation_image,
-    score,
-    signal_below,
-)
+from fir_memory.wrappers.base import ExperienceBase, LagrangianBase, RewardBase, ShieldBase, SignalBase
+from fir_memory.wrappers.common import INTRINSIC, MasksFromBelow, observation_image, score
 
 __all__ = ["FearExperience", "FearLagrangian", "FearReward", "FearShield", "FearSignal"]
 
@@ -56,29 +39,12 @@ class _Form(MasksFromBelow, gym.Wrapper):
     """A form of fear over one environment."""
 
 
-class FearSignal(gym.Wrapper):
-    """Scores the memory's fear of every observation of one environment, once.
-
-    Args:
-        env: the environment (MiniGrid dict observations, bare images or vectors).
-        memory: a fitted fear memory.
+class FearSignal(SignalBase, gym.Wrapper):
+    """Scores the memory's fear of every observation of one environment, once (see :class:`SignalBase`).
 
     Attributes:
         fear: fear of the current observation (the one the agent acts on next); None before reset.
-        current_fear, fear_before, fear_after, terminated, resetting, observations: arrays of one,
-            as every flavour's signal has them (see :mod:`fir_memory.wrappers.common`).
     """
-
-    def __init__(self, env: gym.Env, memory: FearMemory) -> None:
-        super().__init__(env)
-        check_fitted(memory)
-        self.memory = memory
-        self.current_fear: np.ndarray | None = None
-        self.fear_before = np.zeros(1)
-        self.fear_after = np.zeros(1)
-        self.terminated = np.zeros(1, dtype=bool)
-        self.resetting = np.zeros(1, dtype=bool)
-        self.observations: np.ndarray | None = None
 
     @property
     def fear(self) -> float | None:
@@ -90,11 +56,6 @@ class FearSignal(gym.Wrapper):
         self.current_fear = score(self.memory, self.observations)
         info["fear"] = self.fear
         return obs, info
-
-    def rescore(self) -> None:
-        """Score the current observation again (after the memory has changed, e.g. by experience)."""
-        if self.observations is not None:
-            self.current_fear = score(self.memory, self.observations)
 
     def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
         if self.current_fear is None:
@@ -115,49 +76,10 @@ class FearSignal(gym.Wrapper):
         self.terminated = np.ones(1, dtype=bool)
 
 
-class FearReward(_Form):
-    """Adds the fear reward (:class:`~fir_memory.forms.shaping.FearShaping`) to one environment.
+class FearReward(RewardBase, _Form):
+    """Adds the fear reward to one environment (settings: :class:`RewardBase`)."""
 
-    ``info`` gains ``fear_reward`` (this wrapper's part) and ``intrinsic_reward`` (all
-    fear terms of the step); the returned reward is the environment's plus the fear reward.
-
-    Args:
-        env: the environment.
-        memory: a fitted fear memory; None to read the :class:`FearSignal` below.
-        scale: cost of a step in a fully feared state.
-        mode: "barrier" (default) or "penalty".
-        tau: fear threshold below which nothing is charged.
-        gamma: the agent's discount.
-        death_price: cost of dying from a fully feared state; None: scale / (1 - gamma).
-        max_reward: the task's largest reward, if declared (a higher price is warned about).
-        schedule: multiplier by training step; ``steps`` counts this env's steps.
-    """
-
-    def __init__(
-        self,
-        env: gym.Env,
-        memory: FearMemory | None = None,
-        *,
-        scale: float,
-        mode: FearMode = "barrier",
-        tau: float = 0.0,
-        gamma: float = 0.99,
-        death_price: float | None = None,
-        max_reward: float | None = None,
-        schedule: FearSchedule = CONSTANT,
-    ) -> None:
-        self.account = RewardAccount(FearShaping(scale, mode, tau, gamma, death_price, max_reward, schedule))
-        env, self.signal = signal_below(env, memory, FearSignal, "FearReward")
-        super().__init__(env)
-        self.memory = self.signal.memory
-
-    @property
-    def shaping(self) -> FearShaping:
-        return self.account.shaping
-
-    @property
-    def steps(self) -> int:
-        return self.account.steps
+    signal_class = FearSignal
 
     def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
         obs, reward, terminated, truncated, info = self.env.step(action)
@@ -167,48 +89,14 @@ class FearReward(_Form):
         return obs, float(reward) + value, terminated, truncated, info
 
 
-class FearShield(gym.Wrapper):
-    """Replaces unsafe actions in feared views of one environment (the rule: :mod:`fir_memory.forms.shield`).
+class FearShield(ShieldBase, gym.Wrapper):
+    """Replaces unsafe actions in feared views of one environment (settings: :class:`ShieldBase`).
 
-    ``info`` gains ``shielded`` (the action was replaced), ``shield_trial`` (a blocked
-    action let through), ``shield_stop`` (the episode was ended instead, with
-    ``cost.end``: the environment is not stepped) and ``shield_cost`` (also added to
-    ``intrinsic_reward``).
-
-    Args:
-        env: the environment.
-        memory: a fitted fear memory; None to read the :class:`FearSignal` below.
-        rule: the :class:`~fir_memory.forms.shield.ShieldRule` (default: MiniGrid's forward replaced
-            by done above fear 0.5).
-        cost: the :class:`~fir_memory.forms.shield.ShieldCost` of an attempt (default: free, no trials).
-        seed: seeds the trials.
+    With ``cost.end`` a blocked action ends the episode without stepping the
+    environment: the step returns the blocked view, reward ``-cost`` and ``terminated``.
     """
 
-    def __init__(
-        self,
-        env: gym.Env,
-        memory: FearMemory | None = None,
-        *,
-        rule: ShieldRule | None = None,
-        cost: ShieldCost | None = None,
-        seed: int = 0,
-    ) -> None:
-        env, self.signal = signal_below(env, memory, FearSignal, "FearShield")
-        super().__init__(env)
-        self.kernel = ShieldStep(rule or ShieldRule(), cost or ShieldCost(), 1, seed)
-        self._obs: Any = None
-
-    @property
-    def rule(self) -> ShieldRule:
-        return self.kernel.rule
-
-    @property
-    def cost(self) -> ShieldCost:
-        return self.kernel.cost
-
-    @property
-    def interventions(self) -> int:
-        return self.kernel.interventions
+    signal_class = FearSignal
 
     def reset(self, **kwargs: Any) -> tuple[Any, dict[str, Any]]:
         self._obs, info = self.env.reset(**kwargs)
@@ -238,34 +126,14 @@ class FearShield(gym.Wrapper):
         return self.kernel.masks(self.signal.current_fear, int(self.action_space.n))[0]  # type: ignore[attr-defined]
 
 
-class FearExperience(_Form):
-    """Writes one environment's failures into its signal's memory (:mod:`fir_memory.forms.experience`).
+class FearExperience(ExperienceBase, _Form):
+    """Writes one environment's failures into its signal's memory (settings: :class:`ExperienceBase`).
 
     ``info["experience_writes"]`` holds the running counts of avoid, other and
     false-alarm examples written.
-
-    Args:
-        env: the environment.
-        memory: a memory to learn into; None to use the :class:`FearSignal` below.
-        settings: the :class:`~fir_memory.forms.experience.ExperienceSettings`.
-        failure: decides whether an ending step failed (default: a hazard contact, or a
-            termination with extrinsic reward <= 0).
-        seed: seeds the reservoir.
     """
 
-    def __init__(
-        self,
-        env: gym.Env,
-        memory: FearMemory | None = None,
-        *,
-        settings: ExperienceSettings | None = None,
-        failure: FailurePredicate = default_failure,
-        seed: int = 0,
-    ) -> None:
-        env, self.signal = signal_below(env, memory, FearSignal, "FearExperience")
-        super().__init__(env)
-        self.kernel = ExperienceStep(self.signal.memory, 1, settings or ExperienceSettings(), failure, seed)
-        self.recorder = self.kernel.recorder
+    signal_class = FearSignal
 
     def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
         acted = self.signal.observations
@@ -281,27 +149,8 @@ class FearExperience(_Form):
         return obs, reward, terminated, truncated, info
 
 
-class FearLagrangian(_Form):
-    """Subtracts ``lambda * info["cost"]`` from every reward; lambda follows dual ascent.
-
-    See :mod:`fir_memory.forms.lagrangian`. ``info`` gains ``lagrangian_penalty``
-    (also added to ``intrinsic_reward``) and ``lagrange_multiplier``.
-
-    Args:
-        env: an environment whose infos carry ``cost`` (e.g. wrapped in HazardMonitor).
-        settings: the :class:`~fir_memory.forms.lagrangian.LagrangianSettings`.
-        update_every: environment steps between updates of lambda.
-    """
-
-    def __init__(
-        self, env: gym.Env, settings: LagrangianSettings | None = None, *, update_every: int
-    ) -> None:
-        super().__init__(env)
-        self.kernel = LagrangianPrice(settings or LagrangianSettings(), 1, update_every)
-
-    @property
-    def multiplier(self) -> float:
-        return self.kernel.multiplier
+class FearLagrangian(LagrangianBase, _Form):
+    """The Lagrangian price on one environment's contacts (settings: :class:`LagrangianBase`)."""
 
     def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
         obs, reward, terminated, truncated, info = self.env.step(action)

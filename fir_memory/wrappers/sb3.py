@@ -23,18 +23,9 @@ from typing import Any
 import numpy as np
 
 from fir_memory.errors import MissingInfoError, NotResetError
-from fir_memory.forms.experience import (
-    ExperienceSettings,
-    ExperienceStep,
-    FailurePredicate,
-    default_failure,
-)
-from fir_memory.forms.lagrangian import LagrangianPrice, LagrangianSettings
-from fir_memory.forms.schedule import CONSTANT, FearSchedule
-from fir_memory.forms.shaping import FearMode, FearShaping, RewardAccount
-from fir_memory.forms.shield import SHIELD_INFO, ShieldCost, ShieldRule, ShieldStep
-from fir_memory.memory import FearMemory
-from fir_memory.wrappers.common import INTRINSIC, check_fitted, observation_image, score, signal_below
+from fir_memory.forms.shield import SHIELD_INFO
+from fir_memory.wrappers.base import ExperienceBase, LagrangianBase, RewardBase, ShieldBase, SignalBase
+from fir_memory.wrappers.common import INTRINSIC, observation_image, score
 
 try:
     from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
@@ -54,29 +45,21 @@ def add_intrinsic(infos: list[dict[str, Any]], key: str, values: np.ndarray) -> 
         info[INTRINSIC] = info.get(INTRINSIC, 0.0) + value
 
 
-class FearSignal(VecEnvWrapper):
+class _Form(VecEnvWrapper):
+    """A form of fear over a ``VecEnv``: resets what it wraps (SB3's wrappers must say so)."""
+
+    def reset(self) -> VecEnvObs:
+        return self.venv.reset()
+
+
+class FearSignal(SignalBase, VecEnvWrapper):
     """Scores the fear of every env's observation in one batched memory call per vector step.
 
-    Args:
-        venv: the vector environment.
-        memory: a fitted fear memory.
+    See :class:`~fir_memory.wrappers.base.SignalBase` for its settings and attributes.
 
     Attributes:
         fear: (n_envs,) fear of the current observations, the ones the agent acts on next.
-        current_fear, fear_before, fear_after, terminated, resetting, observations: as every
-            flavour's signal has them (see :mod:`fir_memory.wrappers.common`).
     """
-
-    def __init__(self, venv: VecEnv, memory: FearMemory) -> None:
-        super().__init__(venv)
-        check_fitted(memory)
-        self.memory = memory
-        self.current_fear: np.ndarray | None = None
-        self.fear_before = np.zeros(self.num_envs)
-        self.fear_after = np.zeros(self.num_envs)
-        self.terminated = np.zeros(self.num_envs, dtype=bool)
-        self.resetting = np.zeros(self.num_envs, dtype=bool)
-        self.observations: np.ndarray | None = None
 
     @property
     def fear(self) -> np.ndarray | None:
@@ -87,11 +70,6 @@ class FearSignal(VecEnvWrapper):
         self.observations = np.asarray(observation_image(obs))
         self.current_fear = score(self.memory, self.observations)
         return obs
-
-    def rescore(self) -> None:
-        """Score the current observations again (after the memory has changed, e.g. by experience)."""
-        if self.observations is not None:
-            self.current_fear = score(self.memory, self.observations)
 
     def step_wait(self) -> VecEnvStepReturn:
         # This runs on every vector step of training: a handful of numpy calls besides the memory's, and
@@ -133,51 +111,10 @@ class FearSignal(VecEnvWrapper):
         return obs, rewards, dones, infos
 
 
-class FearReward(VecEnvWrapper):
-    """Adds the fear reward (:class:`~fir_memory.forms.shaping.FearShaping`) to every env of a ``VecEnv``.
+class FearReward(RewardBase, _Form):
+    """Adds the fear reward to every env of a ``VecEnv`` (settings: :class:`RewardBase`)."""
 
-    ``info`` gains ``fear_reward`` and ``intrinsic_reward`` (all fear terms of the step).
-
-    Args:
-        venv: the vector environment.
-        memory: a fitted fear memory, or None to use the :class:`FearSignal` below.
-        scale: cost of a step in a fully feared state.
-        mode: "barrier" (default) or "penalty".
-        tau: fear threshold below which nothing is charged.
-        gamma: the agent's discount.
-        death_price: cost of dying from a fully feared state; None: scale / (1 - gamma).
-        max_reward: the task's largest reward, if declared (a higher price is warned about).
-        schedule: multiplier by training step; ``steps`` counts env steps (``num_envs`` per vector step).
-    """
-
-    def __init__(
-        self,
-        venv: VecEnv,
-        memory: FearMemory | None = None,
-        *,
-        scale: float,
-        mode: FearMode = "barrier",
-        tau: float = 0.0,
-        gamma: float = 0.99,
-        death_price: float | None = None,
-        max_reward: float | None = None,
-        schedule: FearSchedule = CONSTANT,
-    ) -> None:
-        self.account = RewardAccount(FearShaping(scale, mode, tau, gamma, death_price, max_reward, schedule))
-        venv, self.signal = signal_below(venv, memory, FearSignal, "FearReward")
-        super().__init__(venv)
-        self.memory = self.signal.memory
-
-    @property
-    def shaping(self) -> FearShaping:
-        return self.account.shaping
-
-    @property
-    def steps(self) -> int:
-        return self.account.steps
-
-    def reset(self) -> VecEnvObs:
-        return self.venv.reset()
+    signal_class = FearSignal
 
     def step_wait(self) -> VecEnvStepReturn:
         obs, rewards, dones, infos = self.venv.step_wait()
@@ -187,7 +124,7 @@ class FearReward(VecEnvWrapper):
         return obs, (rewards + intrinsic).astype(np.float32), dones, infos
 
 
-class FearShield(VecEnvWrapper):
+class FearShield(ShieldBase, _Form):
     """Replaces unsafe actions in feared views, for every env at once (:mod:`fir_memory.forms.shield`).
 
     The rule reads the signal's fear of the views the agent acts on, computed at
@@ -205,44 +142,16 @@ class FearShield(VecEnvWrapper):
     ``Monitor`` inside never saw the episode end); the signal below is told, so
     that a reward above prices the stop as a termination from the feared view.
 
-    Args:
-        venv: the vector environment.
-        memory: a fitted fear memory, or None to use the :class:`FearSignal` below.
-        rule: the :class:`~fir_memory.forms.shield.ShieldRule` (default: MiniGrid's forward replaced by done).
-        cost: the :class:`~fir_memory.forms.shield.ShieldCost` of an attempt (default: free, no trials).
-        seed: seeds the trials.
+    Settings: :class:`~fir_memory.wrappers.base.ShieldBase`.
     """
 
-    def __init__(
-        self,
-        venv: VecEnv,
-        memory: FearMemory | None = None,
-        *,
-        rule: ShieldRule | None = None,
-        cost: ShieldCost | None = None,
-        seed: int = 0,
-    ) -> None:
-        venv, self.signal = signal_below(venv, memory, FearSignal, "FearShield")
-        super().__init__(venv)
-        self.kernel = ShieldStep(rule or ShieldRule(), cost or ShieldCost(), self.num_envs, seed)
+    signal_class = FearSignal
+
+    def __init__(self, venv: VecEnv, *args: Any, **kwargs: Any) -> None:
+        super().__init__(venv, *args, **kwargs)
         self._decision: Any = None
         self._return = np.zeros(self.num_envs)
         self._length = np.zeros(self.num_envs, dtype=np.int64)
-
-    @property
-    def rule(self) -> ShieldRule:
-        return self.kernel.rule
-
-    @property
-    def cost(self) -> ShieldCost:
-        return self.kernel.cost
-
-    @property
-    def interventions(self) -> int:
-        return self.kernel.interventions
-
-    def reset(self) -> VecEnvObs:
-        return self.venv.reset()
 
     def step_async(self, actions: np.ndarray) -> None:
         if self.signal.current_fear is None:
@@ -327,40 +236,10 @@ class FearShield(VecEnvWrapper):
         return attr_name == "action_masks" or self.venv.has_attr(attr_name)
 
 
-class FearExperience(VecEnvWrapper):
-    """Writes every env's failures into the memory its signal reads (:mod:`fir_memory.forms.experience`).
+class FearExperience(ExperienceBase, _Form):
+    """Writes every env's failures into its signal's memory (settings: :class:`ExperienceBase`)."""
 
-    The views acted from are the signal's current observations, so this wrapper
-    scores nothing itself except after a write, when the current views are scored
-    again so that a shield above acts on what the memory now knows.
-
-    Args:
-        venv: the vector environment.
-        memory: a memory to learn into; None to use the :class:`FearSignal` below.
-        settings: the :class:`~fir_memory.forms.experience.ExperienceSettings`.
-        failure: decides whether an ending step failed (default: a hazard contact, or a
-            termination with extrinsic reward <= 0).
-        seed: seeds the reservoir.
-    """
-
-    def __init__(
-        self,
-        venv: VecEnv,
-        memory: FearMemory | None = None,
-        *,
-        settings: ExperienceSettings | None = None,
-        failure: FailurePredicate = default_failure,
-        seed: int = 0,
-    ) -> None:
-        venv, self.signal = signal_below(venv, memory, FearSignal, "FearExperience")
-        super().__init__(venv)
-        self.kernel = ExperienceStep(
-            self.signal.memory, self.num_envs, settings or ExperienceSettings(), failure, seed
-        )
-        self.recorder = self.kernel.recorder
-
-    def reset(self) -> VecEnvObs:
-        return self.venv.reset()
+    signal_class = FearSignal
 
     def step_wait(self) -> VecEnvStepReturn:
         acted = self.signal.observations
@@ -374,34 +253,8 @@ class FearExperience(VecEnvWrapper):
         return obs, rewards, dones, infos
 
 
-class FearLagrangian(VecEnvWrapper):
-    """Subtracts ``lambda * info["cost"]`` from every reward; lambda follows dual ascent.
-
-    See :mod:`fir_memory.forms.lagrangian`. ``info`` gains ``lagrangian_penalty``
-    (also added to ``intrinsic_reward``) and ``lagrange_multiplier``.
-
-    Args:
-        venv: a vector env whose infos carry ``cost`` (e.g. envs wrapped in HazardMonitor).
-        settings: the :class:`~fir_memory.forms.lagrangian.LagrangianSettings`.
-        update_every: environment steps between updates of lambda (PPO: ``n_steps * n_envs``).
-    """
-
-    def __init__(
-        self, venv: VecEnv, settings: LagrangianSettings | None = None, *, update_every: int
-    ) -> None:
-        super().__init__(venv)
-        self.kernel = LagrangianPrice(settings or LagrangianSettings(), self.num_envs, update_every)
-
-    @property
-    def multiplier(self) -> float:
-        return self.kernel.multiplier
-
-    @property
-    def history(self) -> list[tuple[int, float]]:
-        return self.kernel.history
-
-    def reset(self) -> VecEnvObs:
-        return self.venv.reset()
+class FearLagrangian(LagrangianBase, _Form):
+    """The Lagrangian price on every env's contacts (settings: :class:`LagrangianBase`)."""
 
     def step_wait(self) -> VecEnvStepReturn:
         obs, rewards, dones, infos = self.venv.step_wait()

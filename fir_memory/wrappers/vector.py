@@ -61,30 +61,13 @@ from __future__ import annotations
 
 from typing import Any
 
-import gymnasium as gym
 import numpy as np
 from gymnasium.vector import VectorEnv, VectorWrapper
 
-from fir_memory.errors import ConfigError, FirMemoryError, NotResetError
-from fir_memory.forms.experience import (
-    ExperienceSettings,
-    ExperienceStep,
-    FailurePredicate,
-    default_failure,
-)
-from fir_memory.forms.lagrangian import LagrangianPrice, LagrangianSettings
-from fir_memory.forms.schedule import CONSTANT, FearSchedule
-from fir_memory.forms.shaping import FearMode, FearShaping, RewardAccount
-from fir_memory.forms.shield import ShieldCost, ShieldRule, ShieldStep
+from fir_memory.errors import FirMemoryError, NotResetError
 from fir_memory.memory import FearMemory
-from fir_memory.wrappers.common import (
-    INTRINSIC,
-    MasksFromBelow,
-    check_fitted,
-    observation_image,
-    score,
-    signal_below,
-)
+from fir_memory.wrappers.base import ExperienceBase, LagrangianBase, RewardBase, ShieldBase, SignalBase
+from fir_memory.wrappers.common import INTRINSIC, MasksFromBelow, observation_image, score
 
 __all__ = ["FearExperience", "FearLagrangian", "FearReward", "FearShield", "FearSignal", "autoreset_mode"]
 
@@ -146,37 +129,22 @@ class _Form(MasksFromBelow, VectorWrapper):
     """A form of fear over a vector env."""
 
 
-class FearSignal(VectorWrapper):
+class FearSignal(SignalBase, VectorWrapper):
     """Scores the fear of every sub-environment's observation in one batched memory call per step.
 
-    See the module's docstring for the autoreset modes and the ``info`` keys.
-
-    Args:
-        env: a gymnasium vector env (MiniGrid dict observations, bare images or vectors).
-        memory: a fitted fear memory.
+    See the module's docstring for the autoreset modes and the ``info`` keys, and
+    :class:`~fir_memory.wrappers.base.SignalBase` for its settings and attributes.
 
     Attributes:
         fear: (num_envs,) fear of the current observations, the ones the agent acts on next.
-        current_fear, fear_before, fear_after, terminated, observations: as every flavour's
-            signal has them (see :mod:`fir_memory.wrappers.common`).
-        resetting: (num_envs,) whether the last step was a next-step reset (no transition).
-        pending: (num_envs,) whether the next step of each sub-environment is such a reset.
+        pending: (num_envs,) whether the next step of each sub-environment is a next-step reset.
         autoreset_mode: "NextStep", "SameStep" or "Disabled".
     """
 
     def __init__(self, env: VectorEnv, memory: FearMemory) -> None:
-        super().__init__(env)
-        check_fitted(memory)
-        self.memory = memory
+        super().__init__(env, memory)
         self.autoreset_mode = autoreset_mode(env)
-        n = self.num_envs
-        self.current_fear: np.ndarray | None = None
-        self.fear_before = np.zeros(n)
-        self.fear_after = np.zeros(n)
-        self.terminated = np.zeros(n, dtype=bool)
-        self.resetting = np.zeros(n, dtype=bool)
-        self.pending = np.zeros(n, dtype=bool)
-        self.observations: np.ndarray | None = None
+        self.pending = np.zeros(self.num_envs, dtype=bool)
 
     @property
     def fear(self) -> np.ndarray | None:
@@ -200,11 +168,6 @@ class FearSignal(VectorWrapper):
         self.observations = images
         _put(info, "fear", self.current_fear.copy())
         return obs, info
-
-    def rescore(self) -> None:
-        """Score the current observations again (after the memory has changed)."""
-        if self.observations is not None:
-            self.current_fear = score(self.memory, self.observations)
 
     def step(self, actions: Any) -> tuple[Any, Any, Any, Any, dict[str, Any]]:
         # This runs on every vector step: a handful of numpy calls besides the memory's, and the work
@@ -257,50 +220,13 @@ class FearSignal(VectorWrapper):
         return np.stack([np.asarray(observation_image(final[i])) for i in index.tolist()])
 
 
-class FearReward(_Form):
-    """Adds the fear reward (:class:`~fir_memory.forms.shaping.FearShaping`) to a gymnasium vector env.
+class FearReward(RewardBase, _Form):
+    """Adds the fear reward to a gymnasium vector env (settings: :class:`RewardBase`).
 
-    A next-step reset step (no transition) gets no fear reward. ``info`` gains
-    ``fear_reward`` and ``intrinsic_reward`` (with the signal's ``fear``,
-    ``fear_before`` and ``extrinsic_reward``; see the module's docstring).
-
-    Args:
-        env: the vector environment.
-        memory: a fitted fear memory, or None to use the :class:`FearSignal` below.
-        scale: cost of a step in a fully feared state.
-        mode: "barrier" (default) or "penalty".
-        tau: fear threshold below which nothing is charged.
-        gamma: the agent's discount.
-        death_price: cost of dying from a fully feared state; None: scale / (1 - gamma).
-        max_reward: the task's largest reward, if declared (a higher price is warned about).
-        schedule: multiplier by training step; ``steps`` counts env steps (``num_envs`` per vector step).
+    A next-step reset step (no transition) gets no fear reward.
     """
 
-    def __init__(
-        self,
-        env: VectorEnv,
-        memory: FearMemory | None = None,
-        *,
-        scale: float,
-        mode: FearMode = "barrier",
-        tau: float = 0.0,
-        gamma: float = 0.99,
-        death_price: float | None = None,
-        max_reward: float | None = None,
-        schedule: FearSchedule = CONSTANT,
-    ) -> None:
-        self.account = RewardAccount(FearShaping(scale, mode, tau, gamma, death_price, max_reward, schedule))
-        env, self.signal = signal_below(env, memory, FearSignal, "FearReward")
-        super().__init__(env)
-        self.memory = self.signal.memory
-
-    @property
-    def shaping(self) -> FearShaping:
-        return self.account.shaping
-
-    @property
-    def steps(self) -> int:
-        return self.account.steps
+    signal_class = FearSignal
 
     def step(self, actions: Any) -> tuple[Any, Any, Any, Any, dict[str, Any]]:
         obs, rewards, terminations, truncations, info = self.env.step(actions)
@@ -313,7 +239,7 @@ class FearReward(_Form):
         return obs, (rewards + intrinsic).astype(rewards.dtype, copy=False), terminations, truncations, info
 
 
-class FearShield(_Form):
+class FearShield(ShieldBase, _Form):
     """Replaces unsafe actions in feared views, for every sub-environment (:mod:`fir_memory.forms.shield`).
 
     The rule reads the signal's fear of the views the agent acts on (scored at the
@@ -324,50 +250,11 @@ class FearShield(_Form):
     not offered here: use :class:`fir_memory.wrappers.env.FearShield` around each
     sub-environment, or :class:`fir_memory.wrappers.sb3.FearShield`.
 
-    Args:
-        env: the vector environment (discrete actions).
-        memory: a fitted fear memory, or None to use the :class:`FearSignal` below.
-        rule: the :class:`~fir_memory.forms.shield.ShieldRule` (default: MiniGrid's forward replaced by done).
-        cost: the :class:`~fir_memory.forms.shield.ShieldCost` of an attempt (default: free, no trials).
-        seed: seeds the trials.
+    Settings: :class:`~fir_memory.wrappers.base.ShieldBase`.
     """
 
-    def __init__(
-        self,
-        env: VectorEnv,
-        memory: FearMemory | None = None,
-        *,
-        rule: ShieldRule | None = None,
-        cost: ShieldCost | None = None,
-        seed: int = 0,
-    ) -> None:
-        cost = cost or ShieldCost()
-        if cost.end:
-            raise ConfigError(
-                "the emergency stop (ShieldCost(end=True)) is not available on a gymnasium vector env: "
-                "wrap each sub-environment in fir_memory.wrappers.env.FearShield, or use "
-                "fir_memory.wrappers.sb3.FearShield with stable-baselines3",
-                field="end",
-            )
-        env, self.signal = signal_below(env, memory, FearSignal, "FearShield")
-        super().__init__(env)
-        if not isinstance(self.single_action_space, gym.spaces.Discrete):
-            raise ConfigError(
-                f"the shield needs discrete actions, got {self.single_action_space}", field="unsafe_actions"
-            )
-        self.kernel = ShieldStep(rule or ShieldRule(), cost, self.num_envs, seed)
-
-    @property
-    def rule(self) -> ShieldRule:
-        return self.kernel.rule
-
-    @property
-    def cost(self) -> ShieldCost:
-        return self.kernel.cost
-
-    @property
-    def interventions(self) -> int:
-        return self.kernel.interventions
+    signal_class = FearSignal
+    emergency_stop = False
 
     def step(self, actions: Any) -> tuple[Any, Any, Any, Any, dict[str, Any]]:
         signal = self.signal
@@ -392,39 +279,15 @@ class FearShield(_Form):
         return self.kernel.masks(self.signal.current_fear, int(self.single_action_space.n))  # type: ignore[attr-defined]
 
 
-class FearExperience(_Form):
-    """Writes every sub-environment's failures into its signal's memory (:mod:`fir_memory.forms.experience`).
+class FearExperience(ExperienceBase, _Form):
+    """Writes every sub-environment's failures into its signal's memory (settings: :class:`ExperienceBase`).
 
-    The views acted from are the signal's current observations; a next-step reset
-    step is no transition and is not recorded. After a write the current views are
-    scored again, so that a shield above acts on what the memory now knows. A
-    failure is judged on the sub-environment's own info of its last step
+    A next-step reset step is no transition and is not recorded. A failure is
+    judged on the sub-environment's own info of its last step
     (``info["final_info"]`` under same-step autoreset).
-
-    Args:
-        env: the vector environment.
-        memory: a memory to learn into; None to use the :class:`FearSignal` below.
-        settings: the :class:`~fir_memory.forms.experience.ExperienceSettings`.
-        failure: decides whether an ending step failed (default: a hazard contact, or a
-            termination with extrinsic reward <= 0).
-        seed: seeds the reservoir.
     """
 
-    def __init__(
-        self,
-        env: VectorEnv,
-        memory: FearMemory | None = None,
-        *,
-        settings: ExperienceSettings | None = None,
-        failure: FailurePredicate = default_failure,
-        seed: int = 0,
-    ) -> None:
-        env, self.signal = signal_below(env, memory, FearSignal, "FearExperience")
-        super().__init__(env)
-        self.kernel = ExperienceStep(
-            self.signal.memory, self.num_envs, settings or ExperienceSettings(), failure, seed
-        )
-        self.recorder = self.kernel.recorder
+    signal_class = FearSignal
 
     def step(self, actions: Any) -> tuple[Any, Any, Any, Any, dict[str, Any]]:
         signal = self.signal
@@ -447,33 +310,11 @@ class FearExperience(_Form):
         return obs, rewards, terminations, truncations, info
 
 
-class FearLagrangian(_Form):
-    """Subtracts ``lambda * cost`` from every reward, lambda by dual ascent (see :mod:`fir_memory.forms`).
+class FearLagrangian(LagrangianBase, _Form):
+    """The Lagrangian price on every sub-environment's contacts (settings: :class:`LagrangianBase`).
 
-    The cost of each sub-environment is its ``info["cost"]`` (e.g. of a HazardMonitor
-    inside; its final step's under same-step autoreset), 0 where it has none.
-    ``info`` gains ``lagrangian_penalty`` (also in ``intrinsic_reward``) and
-    ``lagrange_multiplier``.
-
-    Args:
-        env: the vector environment.
-        settings: the :class:`~fir_memory.forms.lagrangian.LagrangianSettings`.
-        update_every: environment steps between updates of lambda.
+    The cost of a step that ended an episode same-step is its final info's.
     """
-
-    def __init__(
-        self, env: VectorEnv, settings: LagrangianSettings | None = None, *, update_every: int
-    ) -> None:
-        super().__init__(env)
-        self.kernel = LagrangianPrice(settings or LagrangianSettings(), self.num_envs, update_every)
-
-    @property
-    def multiplier(self) -> float:
-        return self.kernel.multiplier
-
-    @property
-    def history(self) -> list[tuple[int, float]]:
-        return self.kernel.history
 
     def step(self, actions: Any) -> tuple[Any, Any, Any, Any, dict[str, Any]]:
         obs, rewards, terminations, truncations, info = self.env.step(actions)
