@@ -13,6 +13,7 @@ from fir_memory import create
 from fir_memory.testing import fixtures
 
 phobia = fixtures.phobia  # the standard phobia data, shared by every suite
+cartpole_danger = fixtures.cartpole_danger  # the CartPole danger task, seeds 0-2
 
 # The fits' matrices are small: on a shared CPU a second thread only waits for a core.
 torch.set_num_threads(1)

@@ -10,6 +10,7 @@ from fir_memory.testing import fixtures
 from fir_memory_nam import NAMMemory
 
 phobia = fixtures.phobia  # 64 shots per class to fit on and 256 per class of fresh rooms, seed 0
+cartpole_danger = fixtures.cartpole_danger  # the CartPole danger task, seeds 0-2
 
 # The fits' matrices are small (128 x 539 x 64): on a shared CPU a second thread only
 # waits for a core, and a default fit takes several times longer.

@@ -9,6 +9,7 @@ import fir_memory
 from fir_memory.testing import fixtures
 
 phobia = fixtures.phobia  # Empty-room phobia data, 64 shots per class, 256 per class held out (seed 0)
+cartpole_danger = fixtures.cartpole_danger  # the CartPole danger task, seeds 0-2
 
 # The fits' matrices are small: on a shared CPU a second thread only waits for a core.
 torch.set_num_threads(1)
