@@ -24,17 +24,20 @@ through :mod:`fir_memory.hooks` rather than importing them.
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import itertools
 import math
 import os
 import time
 from abc import ABC, abstractmethod
+from collections.abc import Iterator
 from dataclasses import asdict, dataclass, field
 from typing import Any, ClassVar, Generic, Literal, overload
 
 import numpy as np
 import torch
+from threadpoolctl import threadpool_limits
 from torch import Tensor, nn
 
 from fir_memory import hooks, metrics
@@ -46,6 +49,7 @@ from fir_memory.errors import (
     ConfigError,
     DataError,
     FirMemoryError,
+    InvalidArgumentError,
     NotFittedError,
     NotSupportedError,
     ObservationError,
@@ -75,6 +79,27 @@ SUPPORTED_DTYPES = (torch.float32, torch.float64)
 
 class UnsupportedDtypeError(FirMemoryError, TypeError):
     """A memory was asked to compute in a floating dtype it does not support (e.g. ``.half()``)."""
+
+
+@contextlib.contextmanager
+def _fit_threads(threads: int | None) -> Iterator[None]:
+    """Run the block with torch and numpy's BLAS on ``threads`` threads (None: as they are).
+
+    Torch's intra-op thread count is restored afterwards, and threadpoolctl restores the
+    BLAS libraries', also when the block raises.
+    """
+    if threads is None:
+        yield
+        return
+    before = torch.get_num_threads()
+    if before != threads:
+        torch.set_num_threads(threads)
+    try:
+        with threadpool_limits(threads, user_api="blas"):
+            yield
+    finally:
+        if torch.get_num_threads() != before:
+            torch.set_num_threads(before)
 
 
 @dataclass
@@ -340,6 +365,7 @@ class FearMemory(nn.Module, ABC, Generic[ConfigT]):
         seed: int | None = None,
         heldout: PhobiaDataset | None = None,
         holdout: float = 0.0,
+        threads: int | None = 1,
     ) -> FitReport:
         """Learn or store the labelled examples, starting from scratch.
 
@@ -356,6 +382,15 @@ class FearMemory(nn.Module, ABC, Generic[ConfigT]):
             holdout: with no ``heldout``, the share of each class of ``data`` held out
                 (stratified, under ``seed``) and measured on, in [0, 1); 0 (the default)
                 fits on all of ``data`` and reports no held-out accuracy (None).
+            threads: how many threads torch and numpy's BLAS (through threadpoolctl) fit
+                on; the caller's settings are restored afterwards, also when fit raises.
+                One by default: few-shot problems are too small for more threads to pay,
+                and on a busy machine torch's default (one per core) makes learned fits
+                several times slower (a Hopfield fit: 11 s on one thread, 89 s on the
+                default two of a loaded two-core machine). A count (>= 1) sets both; None
+                leaves both as the caller set them. A keyword of fit rather than an
+                environment variable, so that a call says what it runs on and no hidden
+                state changes it.
 
         Returns:
             A :class:`FitReport`.
@@ -363,7 +398,16 @@ class FearMemory(nn.Module, ABC, Generic[ConfigT]):
         Raises:
             DataError: ``data`` is not a dataset of both classes, ``heldout`` is empty, or
                 both ``heldout`` and ``holdout`` were given.
+            InvalidArgumentError: ``threads`` is neither None nor a count >= 1.
         """
+        if threads is not None and (isinstance(threads, bool) or not isinstance(threads, int) or threads < 1):
+            raise InvalidArgumentError(f"threads must be a count >= 1 or None, got {threads!r}")
+        with _fit_threads(threads):
+            return self.__fit(data, seed=seed, heldout=heldout, holdout=holdout)
+
+    def __fit(
+        self, data: PhobiaDataset, *, seed: int | None, heldout: PhobiaDataset | None, holdout: float
+    ) -> FitReport:
         seed = 0 if seed is None else int(seed)
         _check_dataset(data, "data")
         if heldout is not None and holdout:
