@@ -517,6 +517,7 @@ class _Session:
         self.steps: dict[str, tuple[bool, Any]] = {}
         self.rng_moves: dict[str, list[str]] = {}
         self.done: set[str] = set()
+        self.spare: FearMemory | None = None
 
     def run(self, point: str) -> None:
         """Check one point (the shared steps it needs are built first, once)."""
@@ -529,6 +530,7 @@ class _Session:
                 self.steps.clear()
                 self.rng_moves.clear()
                 self.done.clear()
+                self.spare = None
 
     def fail(self, point: str, detail: str) -> ContractError:
         return ContractError(self.name, point, detail)
@@ -623,6 +625,30 @@ class _Session:
         except Exception as error:
             raise _StepFailedError("checkpoint", error) from error
 
+    def loads(self) -> list[tuple[str, FearMemory]]:
+        """The fitted memory saved once, then loaded by ``fir_memory.load`` and by ``Class.load``.
+
+        Shared by "checkpoint" (what they load) and "global RNG" (whether loading moved the
+        global RNGs); the points leave them as loaded.
+        """
+        memory = self.fitted()
+
+        def build() -> list[tuple[str, FearMemory]]:
+            with tempfile.TemporaryDirectory() as folder:
+                path = os.path.join(folder, "memory.safetensors")
+                memory.save(path)
+                loaders = (("fir_memory.load", load), (f"{self.cls.__name__}.load", self.cls.load))
+                return [
+                    (how, self.watched(how, lambda loader=loader: loader(path))) for how, loader in loaders
+                ]
+
+        return self.step("loads", "checkpoint", build)
+
+    def spare_copy(self) -> FearMemory:
+        """A loaded copy to append to: the one :meth:`appends` probed with, once, else a fresh one."""
+        copy, self.spare = self.spare, None
+        return copy if copy is not None else self.loaded()
+
     def appends(self) -> bool:
         """Whether the backend appends: ``append`` on the fitted memory does not raise NotSupportedError."""
         memory = self.fitted()
@@ -640,6 +666,7 @@ class _Session:
                 return False
             except Exception:
                 return True  # it appends, badly: the "append" point says how
+            self.spare = copy
             return True
 
         return self.step("appends", "append", build)
@@ -668,30 +695,23 @@ class _Session:
         for phase, step in (("create", self.memory), ("fit", self.report), ("fear", self.fear)):
             step()
             self.rng_unmoved(phase)
-        memory, heldout = self.fitted(), self.datasets()[1]
-        with tempfile.TemporaryDirectory() as folder:
-            path = os.path.join(folder, "memory.safetensors")
-            try:
-                memory.save(path)
-            except Exception as error:
-                raise _StepFailedError("checkpoint", error) from error
-            for how, loader in (("fir_memory.load", load), (f"{self.cls.__name__}.load", self.cls.load)):
-                loaded = self.rng_unmoved(how, "checkpoint", lambda loader=loader: loader(path))
+        for how, _ in self.loads():
+            self.rng_unmoved(how)
         if not self.appends():
             return
-        self.rng_unmoved("append", "append", lambda: loaded.append(heldout.obs[:4], heldout.labels[:4]))
-        self.rng_unmoved("clear", "clear", loaded.clear)
+        copy, heldout = self.spare_copy(), self.datasets()[1]
+        self.rng_unmoved("append", "append", lambda: copy.append(heldout.obs[:4], heldout.labels[:4]))
+        self.rng_unmoved("clear", "clear", copy.clear)
 
-    def rng_unmoved(self, phase: str, needs: str = "", call: Callable[[], _T] | None = None) -> _T | None:
+    def rng_unmoved(self, phase: str, needs: str = "", call: Callable[[], Any] | None = None) -> None:
         """Fail "global RNG" if ``phase`` moved the global RNGs: as recorded, or running ``call()``.
 
         An error ``call()`` raises is the point ``needs``'s to report (this point is skipped).
         """
-        result = None
         if call is not None:
             before = _rng_state()
             try:
-                result = call()
+                call()
             except Exception as error:
                 self.rng_moves[phase] = _rng_moved(before)
                 self.rng_unmoved(phase)
@@ -700,7 +720,6 @@ class _Session:
         moved = self.rng_moves[phase]
         if moved:
             raise self.fail("global RNG", f"{phase} changed the global RNG of {' and '.join(moved)}")
-        return result
 
     def check_fit_report(self) -> None:
         report = self.report()
@@ -753,21 +772,17 @@ class _Session:
 
     def check_checkpoint(self) -> None:
         memory, obs, fear = self.fitted(), self.datasets()[1].obs, self.batch_fear()
-        with tempfile.TemporaryDirectory() as folder:
-            path = os.path.join(folder, "memory.safetensors")
-            memory.save(path)
-            for how, loader in (("fir_memory.load", load), (f"{self.cls.__name__}.load", self.cls.load)):
-                loaded = loader(path)
-                if type(loaded) is not self.cls:
-                    raise self.fail(
-                        "checkpoint", f"{how} gave a {type(loaded).__name__}, not a {self.cls.__name__}"
-                    )
-                if loaded.config != memory.config:
-                    raise self.fail("checkpoint", f"{how} gave config {loaded.config}, saved {memory.config}")
-                reloaded = loaded.fear(obs)
-                if not np.array_equal(reloaded, fear):
-                    worst = float(np.abs(reloaded - fear).max())
-                    raise self.fail("checkpoint", f"after {how} fear differs by up to {worst:.3g}")
+        for how, loaded in self.loads():
+            if type(loaded) is not self.cls:
+                raise self.fail(
+                    "checkpoint", f"{how} gave a {type(loaded).__name__}, not a {self.cls.__name__}"
+                )
+            if loaded.config != memory.config:
+                raise self.fail("checkpoint", f"{how} gave config {loaded.config}, saved {memory.config}")
+            reloaded = loaded.fear(obs)
+            if not np.array_equal(reloaded, fear):
+                worst = float(np.abs(reloaded - fear).max())
+                raise self.fail("checkpoint", f"after {how} fear differs by up to {worst:.3g}")
 
     def check_bad_input(self) -> None:
         memory, train = self.fitted(), self.datasets()[0]
