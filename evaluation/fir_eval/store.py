@@ -33,11 +33,13 @@ import urllib.parse
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from fir_eval.cell import CellResult, find_non_finite
-from fir_eval.grid import Cell
 from fir_memory.errors import FirMemoryError
+
+if TYPE_CHECKING:  # the trainer's side: a store that is only read never imports it
+    from fir_eval.cell import CellResult
+    from fir_eval.grid import Cell
 
 SCHEMA_VERSION = 1
 
@@ -227,6 +229,8 @@ class ResultStore:
                 json.dumps(result.versions, sort_keys=True, allow_nan=False),
             ]
         except ValueError as error:
+            from fir_eval.cell import find_non_finite
+
             raise StoreError(
                 f"cell {cell.label} ({cell.key[:12]}) was not stored: its result holds a value that is not "
                 f"finite ({find_non_finite(result) or error})"
