@@ -7,23 +7,22 @@ import torch
 import fir_memory
 from fir_memory import ConfigError, PhobiaDataset
 from fir_memory.minigrid.collection import labelled
-from fir_memory.testing import check_backend
+from fir_memory.testing import parametrize_backend_checks
 
 
-@pytest.mark.parametrize(
-    "config",
-    [
-        {},
+@parametrize_backend_checks(
+    "knn",
+    configs=[
+        {},  # one-hot views, stored bit-packed
         {"focus_sigma": 1.0},
         {"k": 7, "kernel": "gaussian", "bandwidth": 3.0},
         {"metric": "cosine", "channels": "all"},
         {"encoder": "vector"},
-        {"encoder": "vector", "standardize": False, "kernel": "uniform"},
+        {"encoder": "vector", "standardize": False, "kernel": "uniform"},  # raw vectors
     ],
-    ids=["bit-packed", "focus", "gaussian", "cosine-all-channels", "vector", "vector-raw"],
 )
-def test_the_backend_keeps_the_contract(config):
-    check_backend("knn", **config)
+def test_the_backend_keeps_the_contract(check):
+    check()  # one test per config and contract point: knn-create ... knn[encoder=vector,...]-clear
 
 
 def vector_memory(keys, labels, **config):

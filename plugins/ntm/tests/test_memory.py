@@ -9,18 +9,16 @@ import torch
 import fir_memory
 from fir_memory import ConfigError
 from fir_memory.dataset import PhobiaDataset
-from fir_memory.testing import check_backend
+from fir_memory.testing import parametrize_backend_checks
 from fir_memory_ntm import MemoryState, NTMConfig, NTMMemory, addressing
 from fir_memory_ntm.array_reading import ArrayReader
 
 
-@pytest.mark.parametrize(
-    "config",
-    [{}, {"slots": 64, "episodes": 100}, {"encoder": "vector", "episodes": 40}],
-    ids=["default", "capped-slots", "vector"],
+@parametrize_backend_checks(
+    "ntm", configs=[{}, {"slots": 64, "episodes": 100}, {"encoder": "vector", "episodes": 40}]
 )
-def test_the_backend_keeps_the_contract(config):
-    check_backend("ntm", **config)
+def test_the_backend_keeps_the_contract(check):
+    check()  # one test per config and contract point: ntm-create ... ntm[encoder=vector,episodes=40]-clear
 
 
 def test_entry_point_is_discovered():
