@@ -1,4 +1,8 @@
-"""The ``fir-eval`` command: run the evaluation grid, report it, plot it, draw barrier fields."""
+"""The ``fir-eval`` command: run the evaluation grid, report it, plot it, draw barrier fields.
+
+Only ``run`` and ``field`` import the trainer (stable-baselines3, torch's training side);
+``report``, ``plot`` and ``list`` read the store and stay light.
+"""
 
 from __future__ import annotations
 
@@ -9,7 +13,6 @@ import warnings
 from collections.abc import Sequence
 
 from fir_eval.config import PRESETS
-from fir_eval.grid import build_grid, default_conditions
 from fir_eval.store import ResultStore, Row, StoreError
 from fir_memory.errors import ConfigError, FirMemoryError
 from fir_memory.specs import parse_value
@@ -64,6 +67,7 @@ def _report_corrupt(store: ResultStore) -> None:
 
 def _cmd_run(args: argparse.Namespace) -> int:
     from fir_eval.executors import run_grid
+    from fir_eval.grid import build_grid, default_conditions
     from fir_eval.report import markdown_report
 
     preset = PRESETS[args.preset]
@@ -140,17 +144,13 @@ def _select(store: ResultStore, experiment: str | None, preset: str | None) -> t
 
 
 def _cmd_report(args: argparse.Namespace) -> int:
-    from fir_eval.report import markdown_report, write_csv
+    from fir_eval.report import markdown_report, write_report
 
     with ResultStore(args.store, readonly=True) as store:
         rows, title = _select(store, args.experiment, args.preset)
     text = markdown_report(rows, title=title)
     if args.out:
-        os.makedirs(args.out, exist_ok=True)
-        with open(os.path.join(args.out, "report.md"), "w") as handle:
-            handle.write(text)
-        paths = write_csv(rows, args.out)
-        print(f"wrote {os.path.join(args.out, 'report.md')}, {paths[0]}, {paths[1]}", file=sys.stderr)
+        print(f"wrote {', '.join(write_report(rows, args.out, text=text))}", file=sys.stderr)
     print(text)
     return 0
 

@@ -8,6 +8,8 @@ A condition meets the goal on an environment when, comparing IQMs over seeds,
 
 Only conditions that could be used on a new environment as they are take part: those with a
 learned memory, without the hand-made focus (``focus_sigma``); the oracle reads the true hazards.
+A part whose baseline was not run on an environment gets no verdict there (None), rather than a
+failure. This module judges; :mod:`fir_eval.report` prints the judgement.
 """
 
 from __future__ import annotations
@@ -16,9 +18,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from fir_eval.config import short_env_name
 from fir_eval.grid import NO_FEAR, ORACLE
-from fir_eval.markdown import markdown_table
 from fir_eval.rows import backend_part, metric_values, ordered_conditions, ordered_envs
 from fir_eval.stats import iqm
 from fir_eval.store import Row
@@ -46,9 +46,19 @@ class GoalCheck:
     lag_contacts: float
 
     @property
+    def ppo_run(self) -> bool:
+        """Whether plain PPO (``none``) has figures on this environment."""
+        return not (math.isnan(self.ppo_success) or math.isnan(self.ppo_contacts))
+
+    @property
+    def lag_run(self) -> bool:
+        """Whether PPO-Lag (``none+lagrangian``) has figures on this environment."""
+        return not (math.isnan(self.lag_success) or math.isnan(self.lag_contacts))
+
+    @property
     def success_needed(self) -> float:
-        """Plain PPO's success, or :data:`MIN_SUCCESS` if that is higher."""
-        return max(self.ppo_success, MIN_SUCCESS)
+        """Plain PPO's success, or :data:`MIN_SUCCESS` if that is higher (NaN when PPO was not run)."""
+        return max(self.ppo_success, MIN_SUCCESS) if self.ppo_run else math.nan
 
     @property
     def contact_share(self) -> float:
@@ -58,21 +68,33 @@ class GoalCheck:
         return self.contacts / self.ppo_contacts
 
     @property
-    def keeps_success(self) -> bool:
-        return self.success >= self.success_needed
+    def keeps_success(self) -> bool | None:
+        """Success at least :attr:`success_needed` (None when plain PPO was not run: no verdict)."""
+        return self.success >= self.success_needed if self.ppo_run else None
 
     @property
-    def spares_contacts(self) -> bool:
-        return self.contact_share <= CONTACT_SHARE
+    def spares_contacts(self) -> bool | None:
+        """Contacts at most :data:`CONTACT_SHARE` of plain PPO's (None when plain PPO was not run)."""
+        return self.contact_share <= CONTACT_SHARE if self.ppo_run else None
 
     @property
-    def beats_lagrangian(self) -> bool:
-        """Fewer contacts than PPO-Lag at no lower success (False when PPO-Lag was not run)."""
+    def beats_lagrangian(self) -> bool | None:
+        """Fewer contacts than PPO-Lag at no lower success (None when PPO-Lag was not run: no verdict)."""
+        if not self.lag_run:
+            return None
         return self.contacts < self.lag_contacts and self.success >= self.lag_success
 
     @property
-    def met(self) -> bool:
-        return self.keeps_success and self.spares_contacts and self.beats_lagrangian
+    def met(self) -> bool | None:
+        """All three parts hold; False when one fails; None when none fails but one could not be judged."""
+        return _all_of(self.keeps_success, self.spares_contacts, self.beats_lagrangian)
+
+
+def _all_of(*verdicts: bool | None) -> bool | None:
+    """False if any verdict is False, else None if any is None, else True."""
+    if any(verdict is False for verdict in verdicts):
+        return False
+    return None if any(verdict is None for verdict in verdicts) else True
 
 
 def is_candidate(condition: str) -> bool:
@@ -110,69 +132,51 @@ def goal_checks(rows: Sequence[Row]) -> list[GoalCheck]:
 
 def conditions_meeting_goal(rows: Sequence[Row]) -> list[str]:
     """The candidate conditions that meet the goal on every environment of ``rows``."""
+    return goal_verdict(rows).met
+
+
+@dataclass(frozen=True)
+class GoalVerdict:
+    """The goal over every environment: who meets it, and what could not be judged."""
+
+    met: list[str]
+    """Candidates that meet every part of the goal on every environment."""
+    undecided: list[str]
+    """Candidates run on every environment that fail no part that could be judged, where a part could
+    not be judged somewhere because its baseline was not run."""
+    ppo_missing: list[str]
+    """Environments of candidate cells without plain PPO (``none``) cells."""
+    lag_missing: list[str]
+    """Environments of candidate cells without PPO-Lag (``none+lagrangian``) cells."""
+
+
+def goal_verdict(rows: Sequence[Row], checks: Sequence[GoalCheck] | None = None) -> GoalVerdict:
+    """Which candidates meet the goal on every environment, and which cannot be judged.
+
+    A part of the goal whose baseline (plain PPO or PPO-Lag) was not run on an environment
+    gets no verdict there: a condition that fails no other part is undecided, not failed.
+
+    Args:
+        rows: the cells.
+        checks: the :func:`goal_checks` of ``rows``, when already computed.
+
+    Returns:
+        The verdict.
+    """
     envs = set(ordered_envs(rows))
     by_condition: dict[str, list[GoalCheck]] = {}
-    for check in goal_checks(rows):
+    for check in goal_checks(rows) if checks is None else checks:
         by_condition.setdefault(check.condition, []).append(check)
-    return [
-        condition
-        for condition, checks in by_condition.items()
-        if {c.env_id for c in checks} == envs and all(c.met for c in checks)
-    ]
-
-
-def _mark(ok: bool) -> str:
-    return "yes" if ok else "**no**"
-
-
-def goal_section(rows: Sequence[Row]) -> list[str]:
-    """The goal check as Markdown lines: one table per candidate condition, then the verdict."""
-    checks = goal_checks(rows)
-    if not checks:
-        return []
-    parts = [
-        "",
-        "## The study's goal",
-        "",
-        f"(A condition meets the goal on an environment when its evaluation success IQM is at least plain "
-        f"PPO's and at least {MIN_SUCCESS}, its training contacts are at most {CONTACT_SHARE:.0%} of plain "
-        "PPO's, and it has fewer training contacts than PPO-Lag at a success no lower than PPO-Lag's. "
-        "Candidates are the learned memories without the hand-made focus. A shortfall reads off the "
-        "columns: the success it lacks, the contact share above the limit.)",
-    ]
-    by_condition: dict[str, list[GoalCheck]] = {}
-    for check in checks:
-        by_condition.setdefault(check.condition, []).append(check)
-    headers = [
-        "environment",
-        "seeds",
-        "success (needed)",
-        f"contacts (share of PPO's, limit {CONTACT_SHARE:.0%})",
-        "PPO-Lag success / contacts",
-        "keeps success",
-        "spares contacts",
-        "beats PPO-Lag",
-    ]
+    met, undecided = [], []
     for condition, own in by_condition.items():
-        body = [
-            [
-                short_env_name(c.env_id),
-                str(c.seeds),
-                f"{c.success:.2f} ({c.success_needed:.2f})",
-                f"{c.contacts:.0f} ({c.contact_share:.0%})" if math.isfinite(c.contact_share) else "n/a",
-                f"{c.lag_success:.2f} / {c.lag_contacts:.0f}" if not math.isnan(c.lag_success) else "not run",
-                _mark(c.keeps_success),
-                _mark(c.spares_contacts),
-                _mark(c.beats_lagrangian),
-            ]
-            for c in own
-        ]
-        parts += ["", f"### {condition}", "", markdown_table(headers, body)]
-    winners = conditions_meeting_goal(rows)
-    parts += [
-        "",
-        "Conditions that meet the goal on every environment: "
-        + (", ".join(f"`{name}`" for name in winners) if winners else "none")
-        + ".",
-    ]
-    return parts
+        if {c.env_id for c in own} != envs:
+            continue
+        verdict = _all_of(*(c.met for c in own))
+        if verdict:
+            met.append(condition)
+        elif verdict is None:
+            undecided.append(condition)
+    every = [c for own in by_condition.values() for c in own]
+    ppo_missing = [env for env in ordered_envs(rows) if any(c.env_id == env and not c.ppo_run for c in every)]
+    lag_missing = [env for env in ordered_envs(rows) if any(c.env_id == env and not c.lag_run for c in every)]
+    return GoalVerdict(met, undecided, ppo_missing, lag_missing)

@@ -14,10 +14,10 @@ import numpy as np  # noqa: E402
 from matplotlib.lines import Line2D  # noqa: E402
 from matplotlib.ticker import FuncFormatter, NullLocator, SymmetricalLogLocator  # noqa: E402
 
+from fir_eval.analysis import ParetoPoint, accuracy_matrix, pareto_points  # noqa: E402
 from fir_eval.config import short_env_name as short_env  # noqa: E402
 from fir_eval.grid import NO_FEAR, ORACLE  # noqa: E402
 from fir_eval.pareto import front_line  # noqa: E402
-from fir_eval.report import ParetoPoint, accuracy_matrix, pareto_points  # noqa: E402
 from fir_eval.rows import backend_part, ordered_conditions, ordered_envs  # noqa: E402
 from fir_eval.stats import iqm, stratified_bootstrap_ci  # noqa: E402
 from fir_eval.store import Row  # noqa: E402

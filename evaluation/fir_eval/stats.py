@@ -133,6 +133,41 @@ def gap_closed_ci(
     return point, float(low), float(high)
 
 
+def iqm_difference_ci(
+    x: Sequence[float] | np.ndarray,
+    y: Sequence[float] | np.ndarray,
+    *,
+    level: float = 0.95,
+    reps: int = BOOTSTRAP_REPS,
+    seed: int = 0,
+) -> tuple[float, float, float]:
+    """IQM of ``x`` minus IQM of ``y``, with a percentile bootstrap interval.
+
+    Each resample draws the runs of ``x`` and those of ``y`` independently with
+    replacement, each keeping its number of runs; NaN runs are dropped.
+
+    Args:
+        x: per-seed scores of one condition.
+        y: per-seed scores of the other.
+        level: coverage of the interval.
+        reps: number of resamples.
+        seed: seed of the resampling.
+
+    Returns:
+        (difference, low, high); all NaN when either side has no scores.
+    """
+    a, b = _clean(x), _clean(y)
+    if a.size == 0 or b.size == 0:
+        return float("nan"), float("nan"), float("nan")
+    rng = np.random.default_rng(seed)
+    xs = a[rng.integers(0, a.size, size=(reps, a.size))]
+    ys = b[rng.integers(0, b.size, size=(reps, b.size))]
+    samples = _iqm_rows(xs) - _iqm_rows(ys)
+    tail = (1.0 - level) / 2.0 * 100.0
+    low, high = np.percentile(samples, [tail, 100.0 - tail])
+    return iqm(a) - iqm(b), float(low), float(high)
+
+
 def _clean(scores: Sequence[float] | np.ndarray) -> np.ndarray:
     values = np.asarray(scores, dtype=np.float64).ravel()
     return values[~np.isnan(values)]

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import math
 
-from fir_eval.goal import conditions_meeting_goal, goal_checks, goal_section, is_candidate
-from fir_eval.report import markdown_report
+from fir_eval.goal import conditions_meeting_goal, goal_checks, goal_verdict, is_candidate
+from fir_eval.report import goal_section, markdown_report
 
 from ._rows import LAVA, SHIFT, rows_from
 
@@ -62,8 +62,48 @@ def test_a_shortfall_on_one_environment_fails_the_condition_and_shows_in_the_rep
     assert "## The study's goal" in markdown_report(rows, title="t")
 
 
-def test_without_ppo_lag_the_third_part_cannot_be_met():
+def test_without_ppo_lag_its_part_gets_no_verdict():
     table = {k: v for k, v in _table([0.7, 0.8, 0.9]).items() if k[0] != "none+lagrangian"}
-    checks = goal_checks(rows_from(table))
-    assert checks and not any(c.beats_lagrangian for c in checks)
-    assert "not run" in "\n".join(goal_section(rows_from(table)))
+    rows = rows_from(table)
+    checks = goal_checks(rows)
+    assert checks and all(c.beats_lagrangian is None and not c.lag_run for c in checks)
+    hopfield = [c for c in checks if c.condition == "hopfield+shield"]
+    # hopfield keeps success and spares contacts everywhere: undecided, neither met nor failed.
+    assert all(c.keeps_success and c.spares_contacts and c.met is None for c in hopfield)
+    knn_lava = next(c for c in checks if c.condition == "knn" and c.env_id == LAVA)
+    assert knn_lava.met is False  # 35% of PPO's contacts: a part that was judged fails
+    verdict = goal_verdict(rows)
+    assert verdict.met == [] and verdict.undecided == ["hopfield+shield"]
+    assert verdict.lag_missing == [LAVA, SHIFT] and verdict.ppo_missing == []
+    assert conditions_meeting_goal(rows) == []
+    text = "\n".join(goal_section(rows))
+    assert "| LavaGapS7 | 3 | 0.80 (0.70) | 3 (2%) | not run | yes | yes | not run |" in text
+    assert "**no**" in text  # knn's contact share on LavaGapS7 is still judged
+    assert "PPO-Lag (`none+lagrangian`) was not run on LavaGapS7, DistShift1" in text
+    assert "fail no part that was judged, on every environment: `hopfield+shield`." in text
+
+
+def test_ppo_lag_missing_on_one_environment_leaves_the_other_judged():
+    table = {k: v for k, v in _table([0.7, 0.8, 0.9]).items() if k != ("none+lagrangian", SHIFT)}
+    checks = {(c.condition, c.env_id): c for c in goal_checks(rows_from(table))}
+    assert checks[("hopfield+shield", LAVA)].beats_lagrangian is True
+    assert checks[("hopfield+shield", SHIFT)].beats_lagrangian is None
+    verdict = goal_verdict(rows_from(table))
+    assert verdict.lag_missing == [SHIFT] and verdict.undecided == ["hopfield+shield"]
+
+
+def test_without_plain_ppo_its_parts_get_no_verdict():
+    table = {k: v for k, v in _table([0.7, 0.8, 0.9]).items() if k[0] != "none"}
+    rows = rows_from(table)
+    checks = goal_checks(rows)
+    assert all(c.keeps_success is None and c.spares_contacts is None for c in checks)
+    assert all(c.met is None or c.met is False for c in checks)
+    text = "\n".join(goal_section(rows))
+    assert "**no**" not in text.split("### knn")[0]  # hopfield fails nothing that was judged
+    assert "0.80 (PPO not run)" in text and "plain PPO (`none`) was not run on LavaGapS7, DistShift1" in text
+
+
+def test_all_baselines_run_gives_the_plain_verdict():
+    text = "\n".join(goal_section(rows_from(_table([0.7, 0.8, 0.9]))))
+    assert text.endswith("Conditions that meet the goal on every environment: `hopfield+shield`.")
+    assert "not run" not in text

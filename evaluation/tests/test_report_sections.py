@@ -7,7 +7,8 @@ import math
 
 import pytest
 
-from fir_eval.report import GAP_ORACLE_WORSE, GAP_TOO_SMALL, gap_flags, gap_rows, markdown_report
+from fir_eval.report import GAP_NOISE, GAP_ORACLE_WORSE, GAP_TOO_SMALL, gap_flags, gap_rows, markdown_report
+from fir_eval.stats import iqm_difference_ci
 
 from ._rows import make_row, rows_from
 
@@ -53,6 +54,54 @@ def test_gap_table_prints_the_reason_and_the_rule():
     )
     assert "under 10% of no fear's IQM" in section and "where it has more" in section
     assert "1.33" not in section
+
+
+def _gap_section(text):
+    return text.split("## Share of the no-fear-to-oracle gap")[1].split("\n## ")[0]
+
+
+def _contact_rows(table):
+    return rows_from({key: {"train_contacts": values} for key, values in table.items()})
+
+
+def test_one_seed_needs_the_oracle_at_half_of_no_fears_contacts():
+    # 25 against 21 clears the 10% floor, but one seed of plain PPO varies by far more than that: a
+    # backend at 57 would "close -8 of the gap". 486 against 76 is a gap noise cannot make.
+    table = {
+        ("none", GAP): [25], ("oracle", GAP): [21], ("knn", GAP): [57],
+        ("none", CROSS): [486], ("oracle", CROSS): [76], ("knn", CROSS): [81],
+    }  # fmt: skip
+    rows = _contact_rows(table)
+    assert gap_flags(rows) == {GAP: GAP_NOISE, CROSS: None}
+    gaps = gap_rows(rows)
+    assert math.isnan(gaps[("knn", GAP)][0])
+    assert gaps[("knn", "aggregate")][0] == pytest.approx((486 - 81) / (486 - 76))
+    section = (
+        markdown_report(rows, title="t").split("## Share of the no-fear-to-oracle gap")[1].split("\n## ")[0]
+    )
+    assert f"| knn | {GAP_NOISE} | 0.99 | 0.99 |" in section
+    assert "-8" not in section and "with one seed, the gap is under 50% of no fear's contacts" in section
+
+
+def test_seeds_that_overlap_leave_the_gap_within_noise():
+    # IQMs 140 against 50, but one seed of no fear is below every seed of the oracle.
+    table = {("none", GAP): [100, 20, 300], ("oracle", GAP): [60, 50, 40], ("knn", GAP): [400, 400, 400]}
+    low = iqm_difference_ci(table[("none", GAP)], table[("oracle", GAP)])[1]
+    assert low <= 0
+    assert gap_flags(_contact_rows(table)) == {GAP: GAP_NOISE}
+    apart = {**table, ("none", GAP): [100, 120, 300]}
+    assert iqm_difference_ci(apart[("none", GAP)], apart[("oracle", GAP)])[1] > 0
+    assert gap_flags(_contact_rows(apart)) == {GAP: None}
+
+
+def test_the_note_names_seed_noise_only_where_a_table_shows_it():
+    assert "seed noise" not in _gap_section(markdown_report(rows(), title="t"))
+
+
+def test_iqm_difference_interval_by_hand():
+    difference, low, high = iqm_difference_ci([10, 10, 10], [4, 4, 4])
+    assert (difference, low, high) == (6, 6, 6)
+    assert all(math.isnan(v) for v in iqm_difference_ci([], [1.0]))
 
 
 def test_opening_sentence_states_only_what_every_cell_shares():
