@@ -55,6 +55,7 @@ import numpy as np
 import torch
 
 from fir_memory.checkpoint import load
+from fir_memory.dataset import PhobiaDataset
 from fir_memory.errors import (
     ArgumentTypeError,
     ConfigError,
@@ -65,7 +66,6 @@ from fir_memory.errors import (
 )
 from fir_memory.fear_cache import FearCache
 from fir_memory.memory import FearMemory, FitReport
-from fir_memory.phobia import PhobiaDataset
 from fir_memory.registry import backend_class, create, name_of, register_backend, unregister_backend
 from fir_memory.specs import BackendSpec, parse_spec
 from fir_memory.testing.data import as_vectors, standard_phobia
