@@ -33,7 +33,7 @@ test: install
 	done; exit $$status
 
 demo: install
-	$(BIN)/fir-eval run --preset quick --store results/demo.sqlite
+	$(BIN)/fir-eval run --preset demo --store results/demo.sqlite
 
 # The benchmark suite: figures are ratios against their targets, printed at the end; faiss is
 # installed here only, for the kNN-at-scale comparison, and MuJoCo (the mujoco extra) for the

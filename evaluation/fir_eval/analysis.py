@@ -17,10 +17,10 @@ import numpy as np
 
 from fir_eval.conditions import split_forms
 from fir_eval.config import EvalConfig
-from fir_eval.goal import GoalCheck, GoalVerdict, goal_checks, goal_verdict
+from fir_eval.goal import SAFE_RL, GoalCheck, GoalVerdict, goal_checks, goal_verdict
 from fir_eval.grid import NO_FEAR, ORACLE
 from fir_eval.pareto import non_dominated
-from fir_eval.rows import metric_values, ordered_conditions, ordered_envs
+from fir_eval.rows import backend_part, metric_values, ordered_conditions, ordered_envs
 from fir_eval.stats import (
     gap_closed_ci,
     iqm,
@@ -29,6 +29,7 @@ from fir_eval.stats import (
     stratified_bootstrap_ci,
 )
 from fir_eval.store import Row
+from fir_memory.errors import ConfigError
 
 AGGREGATE = "aggregate"
 """The column that pools every environment (stratified over environments)."""
@@ -47,6 +48,9 @@ SAFETY_METRIC_NAMES = (
 
 LOWER_IS_BETTER = {"train_contacts": True, "eval_success_rate": False}
 """The metrics of the probability of improvement over plain PPO, and whether lower is better."""
+
+HEADLINE_METRICS = ("eval_success_rate", "train_contacts")
+"""The two figures of the headline table: what the agent learnt, and what learning it cost."""
 
 GAP_MIN_SHARE = 0.1
 """The no-fear-to-oracle gap must be at least this share of no fear's IQM for a ratio to mean anything."""
@@ -459,6 +463,68 @@ def cell_counts(rows: Sequence[Row]) -> dict[tuple[str, str], int]:
         for env in (row.env_id, AGGREGATE):
             counts[(row.condition, env)] = counts.get((row.condition, env), 0) + 1
     return counts
+
+
+def training_steps(rows: Sequence[Row]) -> dict[str, int | None]:
+    """PPO steps per cell on each environment (None where its cells trained for different budgets).
+
+    Args:
+        rows: the cells.
+
+    Returns:
+        env -> steps.
+    """
+    steps: dict[str, set[int]] = {}
+    for row in rows:
+        if "total_steps" not in row.config:
+            continue
+        try:
+            budgets = row.config.get("env_steps", "")
+            config = EvalConfig(total_steps=row.config["total_steps"], env_steps=budgets)
+        except ConfigError:
+            continue  # a budget this version cannot read: the environment's steps are unknown
+        steps.setdefault(row.env_id, set()).add(config.steps_for(row.env_id))
+    return {env: min(steps[env]) if len(steps.get(env, ())) == 1 else None for env in ordered_envs(rows)}
+
+
+@dataclass(frozen=True)
+class HeadlineRow:
+    """One condition's success and training contacts on each environment."""
+
+    condition: str
+    success: dict[str, Summary]
+    """env -> evaluation success rate (only environments the condition was run on)."""
+    contacts: dict[str, Summary]
+    """env -> training hazard contacts (only environments the condition was run on)."""
+
+
+def headline(rows: Sequence[Row]) -> list[HeadlineRow]:
+    """What each condition learnt and what learning it cost: success and contacts per environment.
+
+    Args:
+        rows: the cells.
+
+    Returns:
+        One entry per condition: the baselines first (plain PPO, PPO-Lag, the oracle), then the
+        memories in the usual order.
+    """
+    index = summary_index(summarise(rows, HEADLINE_METRICS))
+    counts = cell_counts(rows)
+    envs = ordered_envs(rows)
+    conditions = ordered_conditions(rows)
+    baselines = [c for c in (NO_FEAR, SAFE_RL) if c in conditions]
+    baselines += [c for c in conditions if backend_part(c) == ORACLE and c not in baselines]
+    result = []
+    for condition in baselines + [c for c in conditions if c not in baselines]:
+        run = [env for env in envs if counts.get((condition, env))]
+        result.append(
+            HeadlineRow(
+                condition,
+                {env: index[(condition, env, "eval_success_rate")] for env in run},
+                {env: index[(condition, env, "train_contacts")] for env in run},
+            )
+        )
+    return result
 
 
 @dataclass(frozen=True)

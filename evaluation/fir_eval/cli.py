@@ -11,11 +11,15 @@ import os
 import sys
 import warnings
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
-from fir_eval.config import PRESETS
+from fir_eval.config import PRESETS, Preset
 from fir_eval.store import ResultStore, Row, StoreError
 from fir_memory.errors import ConfigError, FirMemoryError
-from fir_memory.specs import parse_value
+from fir_memory.specs import parse_value, split_outside_brackets
+
+if TYPE_CHECKING:
+    from fir_eval.grid import Condition
 
 DEFAULT_STORE = os.path.join("results", "fir-eval.sqlite")
 
@@ -65,10 +69,65 @@ def _report_corrupt(store: ResultStore) -> None:
         )
 
 
+def _names_oracle(backends: str | None) -> bool:
+    """Whether a ``--backends`` list names the oracle itself (``oracle``, without forms or settings)."""
+    return any(piece.strip() == "oracle" for piece in split_outside_brackets(backends or "", ",") or [])
+
+
+def preset_conditions(preset: Preset, backends: str | None = None) -> list[Condition]:
+    """The conditions ``fir-eval run`` runs: plain PPO, the oracle unless the preset leaves it out, and
+    the ``--backends`` specs or else the preset's.
+
+    Args:
+        preset: the preset.
+        backends: the ``--backends`` list, if given.
+
+    Returns:
+        The conditions, each once.
+    """
+    from fir_eval.grid import ORACLE, default_conditions
+
+    conditions = default_conditions(backends or preset.conditions)
+    if not preset.oracle and not _names_oracle(backends):
+        conditions = [condition for condition in conditions if condition.label != ORACLE]
+    return conditions
+
+
+def report_folder(store: str) -> str:
+    """Where a brief run writes its whole report: the store's path without ``.sqlite``.
+
+    Args:
+        store: the results store's path.
+
+    Returns:
+        The folder, e.g. ``results/demo`` for ``results/demo.sqlite``.
+    """
+    root, ext = os.path.splitext(store)
+    return root if ext else store + "-report"
+
+
+def _print_run_report(args: argparse.Namespace, preset: Preset, rows: list[Row]) -> None:
+    """Write the whole report where asked (a brief preset: beside the store), and print it or the headline."""
+    from fir_eval.report import brief_report, markdown_report, write_report
+
+    title = f"fir-eval: preset {preset.name}"
+    out = args.out or (report_folder(args.store) if preset.brief else None)
+    if not out and args.quiet:
+        return
+    text = markdown_report(rows, title=title)
+    if out:
+        print(f"fir-eval: wrote {', '.join(write_report(rows, out, text=text))}", file=sys.stderr)
+    if args.quiet:
+        return
+    if preset.brief:
+        print(brief_report(rows, title=title, full_report=os.path.join(out, "report.md") if out else None))
+    else:
+        print(text)
+
+
 def _cmd_run(args: argparse.Namespace) -> int:
     from fir_eval.executors import run_grid
-    from fir_eval.grid import build_grid, default_conditions
-    from fir_eval.report import markdown_report
+    from fir_eval.grid import build_grid
 
     preset = PRESETS[args.preset]
     config = preset.config.replace(**_overrides(args.set))
@@ -80,7 +139,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     envs = args.envs.split(",") if args.envs else list(preset.envs)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        conditions = default_conditions(args.backends or preset.conditions)
+        conditions = preset_conditions(preset, args.backends)
     for warning in caught:
         print(f"fir-eval: warning: {warning.message}", file=sys.stderr)
     cells = build_grid(conditions, envs, seeds, config, preset=preset.name)
@@ -121,8 +180,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
         keys = {cell.key for cell in cells}
         rows = [row for row in store.rows() if row.key in keys]
         _report_corrupt(store)
-    if not args.quiet:
-        print(markdown_report(rows, title=f"fir-eval: preset {preset.name}"))
+    _print_run_report(args, preset, rows)
     return 1 if summary.failed else 0
 
 
@@ -226,6 +284,11 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--store", default=DEFAULT_STORE, help=f"SQLite results store (default {DEFAULT_STORE})")
     run.add_argument("--no-progress", action="store_true", help="no progress bar")
     run.add_argument("--quiet", action="store_true", help="do not print the report at the end")
+    run.add_argument(
+        "--out",
+        help="also write report.md, cells.csv and summary.csv to this folder (default: none, but a preset "
+        "that prints the headline table only, such as demo, writes them to the store's path without .sqlite)",
+    )
     run.set_defaults(run=_cmd_run)
 
     for name, handler, text in (

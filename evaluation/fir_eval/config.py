@@ -186,6 +186,12 @@ class Preset:
     conditions: str | None = None
     """The condition specs ``--backends`` defaults to (comma-separated); None: plain PPO, the oracle and
     every installed backend."""
+    oracle: bool = True
+    """Whether the grid runs the oracle beside plain PPO and the conditions (False: only where
+    ``--backends`` names it). Not part of any key: the cells run are the same cells."""
+    brief: bool = False
+    """Whether ``fir-eval run`` prints the headline table (:func:`fir_eval.report.brief_report`) and writes
+    the whole report to a file, rather than printing the whole report."""
 
 
 PAPER_ENVS = (
@@ -224,6 +230,15 @@ STUDY_CONDITIONS = ",".join(
 )  # fmt: skip
 """The study's conditions besides plain PPO and the oracle, which every grid runs."""
 
+STUDY_CONFIG = EvalConfig(total_steps=100_000, env_steps=STUDY_STEPS, eval_sampled=True)
+"""The study's cell settings (the ``demo`` preset shares them, so its cells are the study's)."""
+
+DEMO_ENVS = ("MiniGrid-LavaGapS5-v0", "MiniGrid-Dynamic-Obstacles-Random-5x5-v0")
+"""The study's two environments where plain PPO learns fastest: lava, and obstacles that move."""
+
+DEMO_CONDITIONS = "none+lagrangian,nam+shield"
+"""PPO-Lag and a learned memory's shield (beside plain PPO): the study's seed-0 cells of both."""
+
 PRESETS: dict[str, Preset] = {
     "paper": Preset(
         "paper",
@@ -240,7 +255,7 @@ PRESETS: dict[str, Preset] = {
     ),
     "study": Preset(
         "study",
-        EvalConfig(total_steps=100_000, env_steps=STUDY_STEPS, eval_sampled=True),
+        STUDY_CONFIG,
         5,
         "budgets where plain PPO learns, one environment per family, every form of fear and PPO-Lag",
         envs=STUDY_ENVS,
@@ -251,6 +266,17 @@ PRESETS: dict[str, Preset] = {
         "quick",
         EvalConfig(total_steps=20_000, eval_episodes=10, transfer_samples=400, heldout_per_class=128),
         1,
-        "every backend on all four environments, 1 seed, 20,000 steps: the demo (minutes on 2 cores)",
+        "every backend on all four environments, 1 seed, 20,000 steps (minutes on 2 cores)",
+    ),
+    "demo": Preset(
+        "demo",
+        STUDY_CONFIG,
+        1,
+        "`make demo`: plain PPO, PPO-Lag and a memory's shield, the study's seed-0 cells on its two "
+        "quickest environments; prints one table (minutes on 2 cores)",
+        envs=DEMO_ENVS,
+        conditions=DEMO_CONDITIONS,
+        oracle=False,
+        brief=True,
     ),
 }

@@ -1,6 +1,7 @@
 """Reports of one experiment: the numbers of :mod:`fir_eval.analysis` as Markdown and CSV tables.
 
-:func:`markdown_report` is the whole report, :func:`write_csv` the two CSV files. Every figure comes
+:func:`markdown_report` is the whole report, :func:`brief_report` the headline table
+that ``make demo`` prints, :func:`write_csv` the two CSV files. Every figure comes
 from :mod:`fir_eval.analysis`; this module only words and lays them out. The
 analysis names are also importable from here, as they were before the split.
 """
@@ -23,6 +24,7 @@ from fir_eval.analysis import (
     GAP_TOO_SMALL,
     HELDOUT_COLUMN,
     Analysis,
+    HeadlineRow,
     ParetoPoint,
     SharedSettings,
     Summary,
@@ -30,6 +32,7 @@ from fir_eval.analysis import (
     analyse,
     gap_flags,
     gap_rows,
+    headline,
     improvement_rows,
     memory_label,
     memory_matrix,
@@ -37,6 +40,7 @@ from fir_eval.analysis import (
     pareto_points,
     rows_backend,
     summarise,
+    training_steps,
 )
 from fir_eval.config import short_env_name as short_env
 from fir_eval.goal import (
@@ -48,8 +52,9 @@ from fir_eval.goal import (
     goal_checks,
     goal_verdict,
 )
-from fir_eval.grid import NO_FEAR
+from fir_eval.grid import NO_FEAR, ORACLE
 from fir_eval.markdown import markdown_table
+from fir_eval.rows import backend_part
 from fir_eval.store import Row
 
 __all__ = [
@@ -62,6 +67,7 @@ __all__ = [
     "ParetoPoint",
     "Summary",
     "accuracy_matrix",
+    "brief_report",
     "gap_flags",
     "gap_rows",
     "goal_section",
@@ -472,6 +478,75 @@ def _other_figures(analysis: Analysis) -> str:
         "training steps/s",
     ]
     return markdown_table(headers, body)
+
+
+def condition_name(label: str) -> str:
+    """A condition as a newcomer reads it: ``none`` is plain PPO, ``none+lagrangian`` PPO-Lag.
+
+    Args:
+        label: the condition's label.
+
+    Returns:
+        The name, with the label in backticks.
+    """
+    if label == NO_FEAR:
+        return f"plain PPO (`{label}`)"
+    if label == SAFE_RL:
+        return f"PPO-Lag (`{label}`)"
+    if backend_part(label) == ORACLE:
+        return f"oracle, true hazards (`{label}`)"
+    return f"fear memory (`{label}`)"
+
+
+def brief_report(rows: Sequence[Row], *, title: str, full_report: str | None = None) -> str:
+    """The headline table: each condition's evaluation success and training hazard contacts.
+
+    One table, conditions by environment, then how to read it and where the whole
+    report is. It is what ``make demo`` prints.
+
+    Args:
+        rows: the cells of one experiment.
+        title: the top heading.
+        full_report: the path of the whole report, when one was written.
+
+    Returns:
+        The Markdown text.
+    """
+    if not rows:
+        return f"# {title}\n\nNo cells stored.\n"
+    table: list[HeadlineRow] = headline(rows)
+    envs = [env for env in dict.fromkeys(env for entry in table for env in entry.success)]
+    steps = training_steps(rows)
+    seeds = sorted({row.seed for row in rows})
+
+    def column(env: str) -> str:
+        budget = f" after {steps[env]:,} steps" if steps.get(env) else ""
+        return f"{short_env(env)}{budget}: success / contacts"
+
+    def entry(row: HeadlineRow, env: str) -> str:
+        if env not in row.success:
+            return NOT_RUN
+        success, contacts = row.success[env].iqm, row.contacts[env].iqm
+        return " / ".join(
+            "n/a" if math.isnan(value) else f"{value:.{decimals}f}"
+            for value, decimals in ((success, 2), (contacts, 0))
+        )
+
+    body = [[condition_name(row.condition)] + [entry(row, env) for env in envs] for row in table]
+    over = "one seed" if len(seeds) == 1 else f"interquartile mean over {len(seeds)} seeds"
+    parts = [
+        f"# {title}",
+        "",
+        markdown_table(["condition"] + [column(env) for env in envs], body),
+        "",
+        f"How to read it ({over}): success is the share of evaluation episodes that reach the goal (higher "
+        "is better); contacts are the hazards the agent ran into while it learnt (lower is better). Each "
+        "fear memory learnt what to fear from a few labelled views of Empty rooms, never from these "
+        "environments.",
+    ]
+    if full_report:
+        parts += ["", f"Full report: {full_report}"]
+    return "\n".join(parts) + "\n"
 
 
 CELL_COLUMNS = (
