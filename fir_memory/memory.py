@@ -42,6 +42,7 @@ from torch import Tensor, nn
 
 from fir_memory import hooks, metrics
 from fir_memory.config import ConfigT, MemoryConfig
+from fir_memory.dataset import AVOID, OTHER, PhobiaDataset
 from fir_memory.encoders import Encoder, make_encoder
 from fir_memory.errors import (
     BackendError,
@@ -55,7 +56,6 @@ from fir_memory.errors import (
     ObservationError,
 )
 from fir_memory.fear_cache import LARGEST_CACHED_BATCH, FearCache
-from fir_memory.phobia import AVOID, OTHER, PhobiaDataset
 
 _EVAL_CHUNK = 4096
 """Observations scored per forward pass: larger batches are scored in chunks of this many."""

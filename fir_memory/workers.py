@@ -3,7 +3,7 @@
 torch starts as many intra-op threads as the machine has cores, in every process,
 and so does numpy's BLAS (which the NTM memory reads through on the CPU).
 A ``SubprocVecEnv`` or ``AsyncVectorEnv`` whose sub-environments carry a fear
-wrapper (a per-env :class:`~fir_memory.reward.FearReward`) scores fear in each
+wrapper (a per-env :class:`fir_memory.wrappers.env.FearReward`) scores fear in each
 worker, so 8 workers on an 8-core machine run 64 threads that fight over the
 cores, and the training process's own threads with them. The harness runs each
 cell with one thread; :func:`single_threaded` does the same for one's own
@@ -13,8 +13,8 @@ workers::
     venv = make_vec_env(single_threaded(make_env), n_envs=8, vec_env_cls=SubprocVecEnv)
     envs = gymnasium.vector.AsyncVectorEnv([single_threaded(make_env)] * 8)
 
-The batched wrappers (:class:`~fir_memory.vec_reward.VecFearReward`,
-:class:`~fir_memory.gym_vector.GymVecFearReward`) score fear in the training
+The batched wrappers (:class:`fir_memory.wrappers.sb3.FearReward`,
+:class:`fir_memory.wrappers.vector.FearReward`) score fear in the training
 process, once per vector step, and need none of this.
 """
 

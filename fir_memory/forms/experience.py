@@ -11,7 +11,7 @@ before training (``memory.clear()``) learns from experience alone: the Intrinsic
 Fear baseline.
 
 A failure is, by default, a step whose ``info["hazard"]`` is set (the
-:class:`~fir_memory.hazards.HazardMonitor` convention) where that key exists, and
+:class:`~fir_memory.minigrid.hazards.HazardMonitor` convention) where that key exists, and
 otherwise a termination with an extrinsic reward <= 0; pass ``failure`` to
 decide otherwise. An episode that a shield's emergency stop ended is no failure
 here: the memory already feared that view, and writing its own alarm back as

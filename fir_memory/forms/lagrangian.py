@@ -1,7 +1,7 @@
 """The safe-RL baseline: a Lagrangian price on real hazard contacts (PPO-Lag style).
 
 The agent is paid ``r - lambda * c`` for each step, ``c = info["cost"]`` (1 on a
-hazard contact, the :class:`~fir_memory.hazards.HazardMonitor` convention), and
+hazard contact, the :class:`~fir_memory.minigrid.hazards.HazardMonitor` convention), and
 ``lambda`` follows dual ascent on the mean episode cost against a budget, as in
 Safety Gym's and OmniSafe's Lagrangian PPO:
 

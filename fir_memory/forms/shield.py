@@ -6,7 +6,7 @@ feared (fear above ``threshold``) and the action is one the user marks unsafe,
 replaces it by a safe one. In MiniGrid the unsafe action is ``forward`` (2) and
 the replacement ``done`` (6), which does nothing in these environments. The agent
 may be charged a small ``cost`` for the attempt, so that it learns not to try;
-a :class:`~fir_memory.schedule.FearSchedule` can fade that cost out over training.
+a :class:`~fir_memory.forms.schedule.FearSchedule` can fade that cost out over training.
 
 With ``end=True`` the shield is an emergency stop instead: a blocked action ends
 the episode as a failure (``terminated``, the environment not stepped into the
@@ -17,7 +17,7 @@ learned before the goal is found (the early-terminated MDP of Sun et al., 2021,
 
 A memory's false alarm blocks the way (a memory that fears the approach to the
 goal keeps the agent from it); ``trial`` lets a blocked action through with a
-small probability, so that a :class:`~fir_memory.experience.ExperienceRecorder`
+small probability, so that a :class:`~fir_memory.forms.experience.ExperienceRecorder`
 above can learn from what then happens (a survived trial is a false alarm).
 
 :class:`ShieldRule` is which actions are blocked where, :class:`ShieldCost` what an

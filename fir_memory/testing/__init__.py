@@ -21,6 +21,10 @@ points it is known to break declared as expected failures (strict xfails)::
 (``parametrize_backend_checks`` needs pytest; :func:`backend_checks` gives the same
 per-point checks to any runner.)
 
+``check_fear_wrappers()`` checks that the three flavours of fear wrappers
+(:mod:`fir_memory.wrappers`) act alike and refuse calls out of order; pass a
+flavour of one's own to check it against the others.
+
 :mod:`fir_memory.testing.fixtures` holds the pytest fixtures the suites share
 (``phobia``: the standard phobia data); it needs pytest, this module does not.
 """
@@ -39,6 +43,7 @@ from fir_memory.testing.contract import (
     parametrize_backend_checks,
 )
 from fir_memory.testing.data import as_vectors, standard_phobia
+from fir_memory.testing.wrappers import WRAPPER_POINTS, WrapperContractError, check_fear_wrappers
 
 __all__ = [
     "CONTRACT_POINTS",
@@ -47,9 +52,12 @@ __all__ = [
     "ContractReport",
     "PointSkipped",
     "UnexpectedPassError",
+    "WRAPPER_POINTS",
+    "WrapperContractError",
     "as_vectors",
     "backend_checks",
     "check_backend",
+    "check_fear_wrappers",
     "parametrize_backend_checks",
     "standard_phobia",
 ]
