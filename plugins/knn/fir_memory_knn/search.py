@@ -177,9 +177,17 @@ class DenseIndex:
         return _nearest_in_blocks(distance, rows, k)
 
     def _distance(self, queries: Tensor, query_norms: Tensor, keys: Tensor, norms: Tensor) -> Tensor:
+        # The product in float64, rounded to float32 after: a float32 product rounds otherwise for
+        # another batch size (BLAS blocks it otherwise), which reorders equally near rows, and
+        # weighted one-hot views (focus_sigma) are often exactly equally near. In float64 the
+        # rounding stays far below float32's last bit, so a view's fear does not depend on its batch.
+        wide = queries.to(torch.float64)
         if self.metric == "cosine":
-            return torch.addmm(torch.ones(()), queries, keys.T, alpha=-1.0)
-        return torch.addmm(norms, queries, keys.T, alpha=-2.0).add_(query_norms).clamp_min_(0.0)
+            return torch.addmm(
+                torch.ones((), dtype=torch.float64), wide, keys.T.to(torch.float64), alpha=-1.0
+            ).to(queries.dtype)
+        product = torch.addmm(norms.to(torch.float64), wide, keys.T.to(torch.float64), alpha=-2.0)
+        return product.add_(query_norms.to(torch.float64)).clamp_min_(0.0).to(queries.dtype)
 
 
 class _KeyedIndex:

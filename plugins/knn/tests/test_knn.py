@@ -6,7 +6,7 @@ import torch
 
 import fir_memory
 from fir_memory import ConfigError, PhobiaDataset
-from fir_memory.minigrid.collection import labelled
+from fir_memory.minigrid.collection import collect_with_heldout, labelled
 from fir_memory.testing import parametrize_backend_checks
 
 
@@ -345,3 +345,22 @@ def test_loading_a_state_of_the_same_size_in_place_serves_the_loaded_examples(ph
     loaded.load_state_dict(other.state_dict())
     assert np.array_equal(loaded.fear(views), other.fear(views))
     assert np.array_equal(loaded.fear(views[:1]), other.fear(views[:1]))
+
+
+@pytest.mark.parametrize("config", [{"focus_sigma": 1.0}, {"metric": "cosine"}], ids=["focus", "cosine"])
+def test_the_dense_search_gives_a_view_the_same_fear_in_any_batch(config):
+    # Weighted one-hot views are often exactly equally near; a float32 product rounds otherwise for
+    # another batch size and so reordered them (one view's fear moved by 0.05 between batches of 1
+    # and of 80 on some CPUs, with these 16 shots per class).
+    data, heldout = collect_with_heldout(16, heldout_per_class=40, seed=0)
+    memory = fir_memory.create("knn", **config)
+    memory.fear_cache.capacity = 0
+    memory.fit(data, seed=0)
+    views = heldout.obs
+    whole = memory.fear(views)
+    for size in (1, 3, 8):  # a step's few views, as the fear cache's misses come
+        parts = np.concatenate(
+            [memory.fear(views[start : start + size]) for start in range(0, len(views), size)]
+        )
+        np.testing.assert_array_equal(parts, whole)
+    np.testing.assert_array_equal(memory.fear(views[::-1]), whole[::-1])
