@@ -226,7 +226,7 @@ def _cmd_plot(args: argparse.Namespace) -> int:
 def _cmd_field(args: argparse.Namespace) -> int:
     from fir_eval.field import draw_field, fear_field
     from fir_memory import create, load
-    from fir_memory.phobia import collect_with_heldout
+    from fir_memory.minigrid.collection import collect_with_heldout
     from fir_memory.specs import parse_spec
 
     if args.checkpoint:
