@@ -314,17 +314,18 @@ class FearMemory(nn.Module, ABC, Generic[ConfigT]):
         # A cast to a dtype the memories cannot compute in is refused before anything changes:
         # see where fn sends a float32 tensor.
         try:
-            probe = fn(torch.zeros(1))
+            probe, wide = fn(torch.zeros(1)), fn(torch.zeros(1, dtype=torch.float64))
         except Exception:  # not a cast we can probe; nothing to check
-            probe = None
-        if isinstance(probe, Tensor) and probe.is_floating_point() and probe.dtype not in SUPPORTED_DTYPES:
+            probe = wide = None
+        # A cast sends float32 and float64 alike to its dtype; a move (.to(device)) keeps each as it is.
+        casts = isinstance(probe, Tensor) and isinstance(wide, Tensor) and probe.dtype == wide.dtype
+        if casts and probe.is_floating_point() and probe.dtype not in SUPPORTED_DTYPES:
             raise UnsupportedDtypeError(
                 f"a {self.name} memory computes in float32 or float64, not {probe.dtype}; "
                 "cast it with .float() or .double() (fear is float32 either way)"
             )
         self.__dict__.pop("_device", None)
-        self.__dict__.pop("_dtype", None)
-        if isinstance(probe, Tensor) and probe.is_floating_point():
+        if casts and probe.is_floating_point():
             # Remembered, so that a memory cast before it is built (a vector memory of unknown
             # width) or rebuilt by fit() computes in that dtype too.
             self.__dict__["_dtype"] = probe.dtype

@@ -196,6 +196,24 @@ def test_a_float64_memory_round_trips_through_a_checkpoint(tmp_path, cartpole_sm
     np.testing.assert_allclose(loaded.fear(heldout.obs), memory.fear(heldout.obs), atol=1e-6)
 
 
+def test_a_move_to_a_device_keeps_a_float64_memory_float64(tmp_path, cartpole_small):
+    data, heldout = cartpole_small
+    memory = fir_memory.create("knn", encoder="vector")
+    memory.fit(data, heldout=heldout)
+    single = memory.fear(heldout.obs)
+    memory.double().to("cpu")  # a move, not a cast: it used to be taken for a cast to float32
+    assert memory.dtype == torch.float64 and all(
+        t.dtype == torch.float64 for t in memory.buffers() if t.is_floating_point()
+    )
+    np.testing.assert_allclose(memory.fear(heldout.obs), single, atol=1e-5, rtol=0)
+    memory.save(tmp_path / "moved.safetensors")
+    np.testing.assert_allclose(
+        fir_memory.load(tmp_path / "moved.safetensors").fear(heldout.obs), single, atol=1e-5
+    )
+    memory.to("cpu", torch.float32)  # a cast with a move
+    assert memory.dtype == torch.float32
+
+
 @pytest.mark.parametrize("cast", [lambda m: m.half(), lambda m: m.bfloat16(), lambda m: m.to(torch.float16)])
 def test_casts_to_unsupported_dtypes_are_refused_before_anything_changes(cast, cartpole_small):
     data, heldout = cartpole_small
