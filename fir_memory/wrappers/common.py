@@ -65,6 +65,25 @@ def score(memory: FearMemory, images: np.ndarray) -> np.ndarray:
     return np.asarray(memory.fear(images), dtype=np.float64)
 
 
+def score_with_swaps(
+    memory: FearMemory, images: np.ndarray, swapped: np.ndarray, index: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Fear of ``images``, and of ``images`` with rows ``index`` swapped for ``swapped``, in one call.
+
+    A vector step where episodes ended has two views of those envs, s' (the terminal view) and the
+    next episode's first view; both are scored in the same batch.
+
+    Returns:
+        (fear of ``images``, the same with the swapped rows' fear at ``index``), both (n,) float64.
+    """
+    n = len(images)
+    fear = score(memory, np.concatenate([images, swapped]))
+    plain = fear[:n]
+    with_swaps = plain.copy()
+    with_swaps[index] = fear[n:]
+    return plain, with_swaps
+
+
 def find_signal(env: Any, kind: type[SignalT]) -> SignalT | None:
     """The first wrapper of type ``kind`` down an env's wrapper chain (``.env`` or ``.venv``), or None."""
     seen = 0

@@ -25,7 +25,7 @@ import numpy as np
 from fir_memory.errors import MissingInfoError, NotResetError
 from fir_memory.forms.shield import SHIELD_INFO
 from fir_memory.wrappers.base import ExperienceBase, LagrangianBase, RewardBase, ShieldBase, SignalBase
-from fir_memory.wrappers.common import INTRINSIC, observation_image, score
+from fir_memory.wrappers.common import INTRINSIC, observation_image, score, score_with_swaps
 
 try:
     from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
@@ -94,10 +94,7 @@ class FearSignal(SignalBase, VecEnvWrapper):
                     )
                 next_images[index] = observation_image(infos[index]["terminal_observation"])
                 terminated[index] = not infos[index].get("TimeLimit.truncated", False)
-            fear = score(self.memory, np.concatenate([next_images, images[ended]]))
-            after = fear[:n]
-            current = after.copy()
-            current[ended] = fear[n:]
+            after, current = score_with_swaps(self.memory, next_images, images[ended], ended)
         else:
             after = score(self.memory, images)
             current = after.copy()

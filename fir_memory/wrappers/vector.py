@@ -67,7 +67,7 @@ from gymnasium.vector import VectorEnv, VectorWrapper
 from fir_memory.errors import FirMemoryError, NotResetError
 from fir_memory.memory import FearMemory
 from fir_memory.wrappers.base import ExperienceBase, LagrangianBase, RewardBase, ShieldBase, SignalBase
-from fir_memory.wrappers.common import INTRINSIC, MasksFromBelow, observation_image, score
+from fir_memory.wrappers.common import INTRINSIC, MasksFromBelow, observation_image, score, score_with_swaps
 
 __all__ = ["FearExperience", "FearLagrangian", "FearReward", "FearShield", "FearSignal", "autoreset_mode"]
 
@@ -187,10 +187,7 @@ class FearSignal(SignalBase, VectorWrapper):
         any_resetting = next_step and True in resetting.tolist()
         if self.autoreset_mode == SAME_STEP and True in ended.tolist():
             final = np.flatnonzero(ended)
-            fear = score(self.memory, np.concatenate([images, self._final_images(info, final)]))
-            current = fear[:n]
-            after = current.copy()
-            after[final] = fear[n:]
+            current, after = score_with_swaps(self.memory, images, self._final_images(info, final), final)
         else:
             current = score(self.memory, images)
             after = current.copy()
