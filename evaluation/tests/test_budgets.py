@@ -51,7 +51,10 @@ def test_every_presets_conditions_and_environments_resolve(name):
     assert conditions
     for env_id in preset.envs:
         assert preset.config.steps_for(env_id) >= 1
-    assert set(preset.config.budgets()) <= {short_env_name(env) for env in preset.envs}
+    # A budget names an environment the preset runs, or one of a preset it shares its config (and so its
+    # experiment and cell keys) with: the demo runs two of the study's environments with the study's config.
+    sharing = [other for other in PRESETS.values() if other.config == preset.config]
+    assert set(preset.config.budgets()) <= {short_env_name(env) for other in sharing for env in other.envs}
 
 
 def test_the_report_states_the_per_environment_budgets():
