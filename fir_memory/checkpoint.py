@@ -11,40 +11,46 @@ contents included. Loading never unpickles anything: a file that is not a
 safetensors checkpoint of this format, a pickle or a ``torch.save`` archive among
 them, is refused before any of it is read as code.
 
-Nor does loading trust what the file says. In this order, and each refusal a
-:class:`~fir_memory.errors.CheckpointError` that names what was wrong:
+The digest is public (:func:`digest`) and has no key: it guards against damage
+(a flipped bit, a truncated copy), not against an editor, who can recompute it. So
+loading does not trust what the file says either, digest or not. In this order,
+and each refusal a :class:`~fir_memory.errors.CheckpointError` that names what was
+wrong and what was expected:
 
-1. the header: a safetensors header of this format and a readable version, at
-   most 100 MB, strict JSON (no ``NaN`` or ``Infinity``, no nesting deep enough
-   to exhaust the parser), the config a JSON object;
-2. the digest (format 2): SHA-256 over the backend, config, encoder state and
+1. the header, before any tensor is read or hashed: a safetensors header of this
+   format and a readable version, at most 100 MB, listing at most
+   :data:`MAX_TENSORS` tensors, strict JSON (no ``NaN`` or ``Infinity``, no nesting
+   deep enough to exhaust the parser), the config a JSON object; format 1 (no
+   digest) only with ``allow_old_format=True``; with a ``key``, a signature;
+2. the config: validated by the backend's config class (types, finite floats,
+   the size bounds of :attr:`~fir_memory.config.MemoryConfig.size_limits`), and the
+   encoder's state against the config's encoder (a vector encoder's statistics
+   finite, its standard deviations positive);
+3. the layout, still from the header alone: every tensor's name, dtype and shape
+   against what the saved config builds, computed on PyTorch's meta device (which
+   allocates nothing). An axis built empty is a variable-size one (stored
+   contents) and may take any length; every other axis must match. So a config
+   that asks for more than the file holds (an ntm ``hidden`` of a million in a 3 KB
+   file), or a header of a million tensors, is refused before anything is read;
+4. the digest (format 2): SHA-256 over the backend, config, encoder state and
    fitted flag exactly as saved and over every tensor's name, dtype, shape and
-   bytes. A config edited by hand (``metric`` from l2 to cosine keeps every tensor
-   name and shape, and would give a silently different memory) or a damaged
-   tensor does not match it and is refused: change a memory through the library
-   and save it again, never by editing its file;
-3. the config: validated by the backend's config class (types, finite floats,
-   the size bounds of :attr:`~fir_memory.config.MemoryConfig.size_limits`);
-4. the layout: every tensor's name, dtype and shape against what the saved config
-   builds, computed on PyTorch's meta device (which allocates nothing). An axis
-   built empty is a variable-size one (stored contents) and may take any length;
-   every other axis must match. So a config that asks for more than the file
-   holds (an ntm ``hidden`` of a million in a 3 KB file) is refused before
-   anything is allocated;
+   bytes; a damaged file does not match it. With a ``key``, the HMAC-SHA256
+   signature (:func:`signature`) over the format, version and digest, which only a
+   holder of the key can make;
 5. the values: every float tensor finite and at most :data:`MAX_MAGNITUDE` in
    magnitude, the backend's label buffers 0 or 1 and its content buffers of one
-   length (see :class:`~fir_memory.config.MemoryConfig`);
-6. only then is the memory built and loaded, and it must score one probe
-   observation without error.
-
-Format 1 (before the digest) still loads, with a warning, through every check but
-the digest's.
+   length (see :class:`~fir_memory.config.MemoryConfig`), and then the backend's own
+   :meth:`~fir_memory.FearMemory.check_state` (its counts and statistics, and its
+   derived tensors against what they derive from);
+6. only then is the memory loaded, and it must score one probe observation
+   without error.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import hashlib
+import hmac
 import json
 import math
 import os
@@ -62,7 +68,15 @@ from safetensors.torch import save_file
 
 from fir_memory import hooks
 from fir_memory.config import MemoryConfig
-from fir_memory.errors import CheckpointError, ConfigError, FirMemoryError, MissingCheckpointError
+from fir_memory.encoders import make_encoder
+from fir_memory.errors import (
+    ArgumentTypeError,
+    CheckpointError,
+    ConfigError,
+    FirMemoryError,
+    InvalidArgumentError,
+    MissingCheckpointError,
+)
 from fir_memory.memory import FearMemory
 from fir_memory.registry import backend_class, name_of
 
@@ -70,28 +84,61 @@ FORMAT = "fir-memory-checkpoint"
 FORMAT_VERSION = 2
 """The version this library writes."""
 READABLE_VERSIONS = (1, 2)
-"""The versions it reads: 1 is format 2 without the digest."""
+"""The versions it reads: 1 is format 2 without the digest, and loads only with ``allow_old_format=True``."""
 MAX_MAGNITUDE = 1e15
 """Largest magnitude of a stored float: beyond it squares and sums over many features overflow float32."""
 DIGEST_FIELDS = ("backend", "config", "encoder", "fitted")
 """The header fields the digest covers, with every tensor."""
+SIGNATURE_FIELD = "hmac_sha256"
+"""The header field of the keyed signature (see :func:`signature`)."""
+MAX_TENSORS = 1024
+"""The most tensors a header may list (the built-in backends save at most 16)."""
 _MAX_HEADER = 100_000_000
+_DTYPES = {
+    "BOOL": torch.bool,
+    "U8": torch.uint8,
+    "I8": torch.int8,
+    "I16": torch.int16,
+    "I32": torch.int32,
+    "I64": torch.int64,
+    "F16": torch.float16,
+    "BF16": torch.bfloat16,
+    "F32": torch.float32,
+    "F64": torch.float64,
+}
+"""safetensors' dtype names of the dtypes a checkpoint may hold."""
+
+
+class OldFormatError(CheckpointError):
+    """A checkpoint of an old format (without a digest) was loaded without ``allow_old_format=True``."""
+
+
+class SignatureError(CheckpointError):
+    """A checkpoint loaded with a key is unsigned, or not signed with that key."""
+
 
 Layout = dict[str, tuple[torch.dtype, tuple[int, ...]]]
 """Tensor name -> (dtype, shape)."""
 
 
-def save(memory: FearMemory, path: str | os.PathLike[str]) -> None:
+def save(memory: FearMemory, path: str | os.PathLike[str], *, key: bytes | None = None) -> None:
     """Write ``memory`` to ``path`` atomically (a partly written file never replaces a good one).
 
     Args:
         memory: the memory to save.
         path: destination file, conventionally ``*.safetensors``.
+        key: a secret key (bytes, at least 16): sign the file with HMAC-SHA256 under it
+            (header field :data:`SIGNATURE_FIELD`), so that ``load(path, key=key)`` can
+            tell it from a file that someone without the key made or edited. Unsigned
+            (None) by default; a signed file loads without a key too.
 
     Raises:
         CheckpointError: the memory's backend is not registered, or ``path`` cannot be
             written (a folder, a missing folder, no permission).
+        ArgumentTypeError, InvalidArgumentError: ``key`` is not bytes, or too short.
     """
+    if key is not None:
+        key = _check_key(key)
     name = memory.backend_name or name_of(type(memory))
     if name is None:
         raise CheckpointError(
@@ -125,6 +172,8 @@ def save(memory: FearMemory, path: str | os.PathLike[str]) -> None:
     }
     tensors = {key: value.detach().cpu().contiguous().clone() for key, value in memory.state_dict().items()}
     metadata["sha256"] = digest(metadata, tensors)
+    if key is not None:
+        metadata[SIGNATURE_FIELD] = signature(metadata, key)
     temporary = None
     try:
         handle, temporary = tempfile.mkstemp(dir=directory, suffix=".tmp")
@@ -163,6 +212,26 @@ def digest(metadata: Mapping[str, str], tensors: Mapping[str, torch.Tensor]) -> 
     return sha.hexdigest()
 
 
+def signature(metadata: Mapping[str, str], key: bytes) -> str:
+    """HMAC-SHA256 under ``key`` of a checkpoint's format, version and digest, as hex.
+
+    The digest covers the header fields that decide a memory and every tensor (see
+    :func:`digest`), so the signature covers them too; unlike the digest, nobody
+    without the key can compute it.
+
+    Args:
+        metadata: the checkpoint's header metadata, its ``sha256`` included.
+        key: the secret key.
+
+    Returns:
+        What :func:`save` writes as :data:`SIGNATURE_FIELD` and :func:`load` checks.
+    """
+    message = "\n".join(
+        str(metadata.get(field, "")) for field in ("format", "format_version", "sha256")
+    ).encode()
+    return hmac.new(_check_key(key), message, hashlib.sha256).hexdigest()
+
+
 def read_metadata(path: str | os.PathLike[str]) -> dict[str, str]:
     """The header metadata of a checkpoint, after checking that it is one.
 
@@ -170,7 +239,16 @@ def read_metadata(path: str | os.PathLike[str]) -> dict[str, str]:
         MissingCheckpointError: no file at ``path``.
         CheckpointError: the file is not a fir-memory checkpoint (or is damaged).
     """
-    where = os.fspath(path)
+    metadata, _ = _read_header(os.fspath(path))
+    return metadata
+
+
+def _read_header(where: str) -> tuple[dict[str, str], Layout]:
+    """The header's metadata and the tensors it lists (name -> dtype, shape), judged unread.
+
+    Nothing of the tensors' data is read here: a header listing more than
+    :data:`MAX_TENSORS` tensors is refused before its JSON is even parsed.
+    """
     if os.path.isdir(where):
         raise CheckpointError(f"{where!r} is a folder, not a checkpoint file")
     if not os.path.isfile(where):
@@ -187,6 +265,13 @@ def read_metadata(path: str | os.PathLike[str]) -> dict[str, str]:
             raw = handle.read(length)
     except OSError as error:
         raise CheckpointError(f"cannot read {where!r}: {error.strerror or error}") from error
+    # Every tensor's entry is a JSON object, so the header has at least that many "{"
+    # (the metadata's JSON texts add a few): a count in C, before a parse in Python.
+    if raw.count(b"{") > MAX_TENSORS + 64:
+        raise CheckpointError(
+            f"{where!r} is not a fir-memory checkpoint: its header lists more than {MAX_TENSORS} "
+            "tensors (a checkpoint of this format holds a few dozen at most)"
+        )
     try:
         header = _strict_json(raw)
     except (UnicodeDecodeError, ValueError, RecursionError) as error:
@@ -203,20 +288,54 @@ def read_metadata(path: str | os.PathLike[str]) -> dict[str, str]:
             f"{where!r} is checkpoint format version {metadata.get('format_version')}; "
             f"this fir-memory reads versions {', '.join(str(v) for v in READABLE_VERSIONS)}"
         )
-    return metadata
+    listed = {name: entry for name, entry in header.items() if name != "__metadata__"}
+    if len(listed) > MAX_TENSORS:
+        raise CheckpointError(
+            f"{where!r} is not a fir-memory checkpoint: its header lists {len(listed)} tensors; "
+            f"expected at most {MAX_TENSORS}"
+        )
+    return metadata, {name: _listed_tensor(where, name, entry) for name, entry in listed.items()}
 
 
-def load(path: str | os.PathLike[str]) -> FearMemory:
+def _listed_tensor(where: str, name: str, entry: Any) -> tuple[torch.dtype, tuple[int, ...]]:
+    """The dtype and shape of one tensor as the header lists it."""
+    dtype = entry.get("dtype") if isinstance(entry, dict) else None
+    shape = entry.get("shape") if isinstance(entry, dict) else None
+    if (
+        dtype not in _DTYPES
+        or not isinstance(shape, list)
+        or len(shape) > 8
+        or not all(isinstance(axis, int) and not isinstance(axis, bool) and axis >= 0 for axis in shape)
+    ):
+        raise CheckpointError(
+            f"{where!r} has a damaged header: tensor {name[:80]!r} is listed as {str(entry)[:120]}; "
+            f"expected a dtype among {', '.join(_DTYPES)} and a shape of at most 8 non-negative sizes"
+        )
+    return _DTYPES[dtype], tuple(shape)
+
+
+def load(
+    path: str | os.PathLike[str], *, allow_old_format: bool = False, key: bytes | None = None
+) -> FearMemory:
     """Rebuild a saved memory: the backend through the registry, then its tensors, all checked first.
 
     Args:
         path: a file written by :meth:`FearMemory.save`.
+        allow_old_format: also load a checkpoint of format 1, written before checkpoints
+            carried a digest (with a warning): its bytes cannot be checked for damage, so
+            it loads only when asked for. Save it again to give it a digest.
+        key: the secret key (bytes) the file was signed with (``memory.save(path,
+            key=key)``): refuse a file that is unsigned or not signed with this key. Give
+            one for every checkpoint that crossed a trust boundary: without it, a file's
+            digest proves only that it is undamaged, since anyone can recompute it.
 
     Returns:
         The memory, in eval mode, giving the same fear as when it was saved.
 
     Raises:
         MissingCheckpointError: no file at ``path``.
+        OldFormatError: a format-1 checkpoint, without ``allow_old_format=True``.
+        SignatureError: with ``key``: the file is unsigned, or not signed with it.
         CheckpointError: the file is not a checkpoint of this format, is damaged or was
             edited, or its config or tensors are not what its backend builds (see the
             module's docstring for every check); the message names the field or tensor.
@@ -224,20 +343,27 @@ def load(path: str | os.PathLike[str]) -> FearMemory:
             to import.
     """
     where = os.fspath(path)
-    metadata = read_metadata(where)
-    backend, config, encoder_state, fitted = _header_fields(where, metadata)
-    state = _read_tensors(where)
-    if metadata["format_version"] == "1":
-        warnings.warn(
-            f"{where!r} is checkpoint format 1, which carries no digest: its config and tensors "
-            "cannot be verified against editing; save it again to add one",
-            stacklevel=2,
+    if key is not None:
+        key = _check_key(key)
+    metadata, listed = _read_header(where)
+    old = metadata["format_version"] == "1"
+    if old and not allow_old_format:
+        raise OldFormatError(
+            f"{where!r} is checkpoint format 1, which carries no digest, so damage to it cannot be "
+            "detected; load it with allow_old_format=True if you trust its source, then save it "
+            "again to give it one"
         )
-    elif metadata.get("sha256") != digest(metadata, state):
+    if key is not None and (old or SIGNATURE_FIELD not in metadata):
+        raise SignatureError(
+            f"{where!r} is not signed, but a key was given: load only checkpoints saved with "
+            "save(path, key=...) under that key, or load it without a key if you trust its source"
+        )
+    if not old and not isinstance(metadata.get("sha256"), str):
         raise CheckpointError(
-            f"{where!r} does not match its digest: its config or tensors were changed after it was "
-            "saved (edited by hand, or damaged). Change a memory through fir-memory and save it again"
+            f"{where!r} has a damaged header: it lacks its digest 'sha256'; expected one in every "
+            f"checkpoint of format {FORMAT_VERSION}"
         )
+    backend, config, encoder_state, fitted = _header_fields(where, metadata)
     cls = backend_class(backend)
     try:
         settings = _with_encoder_standardize(cls.config_class.from_dict(config), encoder_state)
@@ -245,18 +371,43 @@ def load(path: str | os.PathLike[str]) -> FearMemory:
         raise CheckpointError(
             f"{where!r} holds a config that backend {backend!r} refuses: {error}"
         ) from error
+    _check_encoder_state(where, settings, encoder_state)
     expected = _expected_layout(where, cls, settings, encoder_state)
-    if expected is not None:
-        _check_layout(where, backend, expected, state)
+    built = None
+    if expected is None:  # the backend could not be built on the meta device: build it for real
+        built = _build(where, cls, settings, backend, encoder_state)
+        expected = _layout(built.state_dict())
+    _check_layout(where, backend, expected, listed)  # from the header alone: nothing read yet
+    state = _read_tensors(where)
+    _check_layout(where, backend, expected, _layout(state))
+    if old:
+        warnings.warn(
+            f"{where!r} is checkpoint format 1, which carries no digest: loaded because "
+            "allow_old_format=True; save it again to add one",
+            stacklevel=2,
+        )
+    elif not hmac.compare_digest(metadata["sha256"], digest(metadata, state)):
+        raise CheckpointError(
+            f"{where!r} does not match its digest: its config or tensors were changed after it was "
+            "saved (edited by hand, or damaged). Change a memory through fir-memory and save it again"
+        )
+    if key is not None and not hmac.compare_digest(metadata[SIGNATURE_FIELD], signature(metadata, key)):
+        raise SignatureError(
+            f"{where!r} is not signed with this key: it was signed with another one, or changed "
+            "after it was signed"
+        )
     _check_values(where, settings, expected, state)
-    with torch.random.fork_rng(devices=[]):  # loading leaves the global RNG alone
-        memory = cls(settings)
-        memory.backend_name = backend
-        _load_encoder(where, memory, encoder_state)
-        if memory.encoder.feature_dim is not None:
-            memory.build(memory.encoder.feature_dim)
-    if expected is None:  # the backend could not be built on the meta device: check against the real one
-        _check_layout(where, backend, _layout(memory.state_dict()), state)
+    memory = built if built is not None else _build(where, cls, settings, backend, encoder_state)
+    try:
+        memory.check_state(dict(state))
+    except CheckpointError as error:
+        raise type(error)(f"{where!r}: {error}") from error
+    except FirMemoryError:
+        raise
+    except Exception as error:
+        raise CheckpointError(
+            f"{where!r}: backend {backend!r} could not check its tensors: {type(error).__name__}: {error}"
+        ) from error
     _fit_buffers(memory, state)
     try:
         memory.load_state_dict(state, strict=True)
@@ -267,6 +418,19 @@ def load(path: str | os.PathLike[str]) -> FearMemory:
     memory.fitted = fitted
     memory.eval()
     _probe(where, memory)
+    return memory
+
+
+def _build(
+    where: str, cls: type[FearMemory], settings: MemoryConfig, backend: str, encoder_state: dict[str, Any]
+) -> FearMemory:
+    """The memory a checkpoint's config and encoder state build, before its tensors are loaded."""
+    with torch.random.fork_rng(devices=[]):  # loading leaves the global RNG alone
+        memory = cls(settings)
+        memory.backend_name = backend
+        _load_encoder(where, memory, encoder_state)
+        if memory.encoder.feature_dim is not None:
+            memory.build(memory.encoder.feature_dim)
     return memory
 
 
@@ -289,6 +453,78 @@ def describe(path: str | os.PathLike[str]) -> dict[str, Any]:
 
 
 # -- the checks ---------------------------------------------------------------------
+
+
+def _check_key(key: Any) -> bytes:
+    """A signing key: bytes, long enough to be a secret."""
+    if not isinstance(key, (bytes, bytearray, memoryview)):
+        raise ArgumentTypeError(
+            f"a checkpoint key must be bytes (e.g. os.urandom(32), or a passphrase encoded), "
+            f"got {type(key).__name__}"
+        )
+    key = bytes(key)
+    if len(key) < 16:
+        raise InvalidArgumentError(f"a checkpoint key must be at least 16 bytes, got {len(key)}")
+    return key
+
+
+def _check_encoder_state(where: str, config: MemoryConfig, state: Mapping[str, Any]) -> None:
+    """The saved encoder state: only fields the config's encoder has, and statistics it could have learnt."""
+    known = set(make_encoder(config).state())
+    unknown = sorted(str(name) for name in state if name not in known)
+    if unknown:
+        raise CheckpointError(
+            f"{where!r} has a damaged encoder state: it holds {unknown[0][:80]!r}, which the "
+            f"{config.encoder} encoder does not have (it has: {', '.join(sorted(known))})"
+        )
+    if config.encoder != "vector":
+        return
+    standardize, mean, std = state.get("standardize"), state.get("mean"), state.get("std")
+    if standardize is not None and not isinstance(standardize, bool):
+        raise CheckpointError(
+            f"{where!r} has a damaged encoder state: 'standardize' must be true or false, got {standardize!r}"
+        )
+    if mean is None and std is None:
+        return
+    if mean is None or std is None:
+        raise CheckpointError(
+            f"{where!r} has a damaged encoder state: it holds {'std' if mean is None else 'mean'} without "
+            f"{'mean' if mean is None else 'std'}; expected both statistics or neither"
+        )
+    if standardize is False:
+        raise CheckpointError(
+            f"{where!r} has a damaged encoder state: it holds statistics but 'standardize' is false; "
+            "expected statistics only of a standardising encoder"
+        )
+    width = state.get("feature_dim")
+    arrays = {}
+    for name, values in (("mean", mean), ("std", std)):
+        if (
+            not isinstance(values, list)
+            or len(values) != width
+            or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in values)
+        ):
+            raise CheckpointError(
+                f"{where!r} has a damaged encoder state: its {name!r} must be a list of {width} numbers "
+                "(one per feature)"
+            )
+        array = np.asarray(values, dtype=np.float64)
+        if not np.all(np.isfinite(array)) or np.abs(array).max(initial=0.0) > MAX_MAGNITUDE:
+            raise CheckpointError(
+                f"{where!r} has a damaged encoder state: its {name!r} holds values that are not finite or "
+                f"beyond {MAX_MAGNITUDE:.0e} in magnitude"
+            )
+        arrays[name] = array
+    # fit() sets a standard deviation of at most 1e-6 of the mean's magnitude (or of 1) to 1.
+    floor = 1e-6 * np.maximum(np.abs(arrays["mean"]), 1.0) * (1 - 1e-4)
+    low = np.flatnonzero(arrays["std"] < floor)
+    if len(low):
+        feature = int(low[0])
+        raise CheckpointError(
+            f"{where!r} has a damaged encoder state: its standard deviation of feature {feature} is "
+            f"{arrays['std'][feature]:.3g}; expected more than 1e-6 of the mean's magnitude (or of 1): "
+            "dividing by less gives infinite or NaN features"
+        )
 
 
 def _strict_json(text: str | bytes) -> Any:
@@ -417,23 +653,23 @@ def _shape_text(shape: tuple[int, ...]) -> str:
     return f"({inner},)" if len(shape) == 1 else f"({inner})"
 
 
-def _check_layout(where: str, backend: str, expected: Layout, state: Mapping[str, torch.Tensor]) -> None:
+def _check_layout(where: str, backend: str, expected: Layout, found: Layout) -> None:
     """Every tensor of the file is one the config builds, of its dtype and shape (N: any length)."""
+    state = found
     unexpected = sorted(set(state) - set(expected))
     if unexpected:
         raise CheckpointError(
             f"{where!r} does not match backend {backend!r} with its saved config: it holds tensor "
-            f"{unexpected[0]!r}, which that config does not build "
+            f"{unexpected[0][:80]!r}, which that config does not build "
             f"(it builds: {', '.join(sorted(expected)) or 'none'})"
         )
-    for name, tensor in state.items():
+    for name, (found_dtype, actual) in state.items():
         dtype, shape = expected[name]
-        if tensor.dtype != dtype:
+        if found_dtype != dtype:
             raise CheckpointError(
-                f"{where!r}: tensor {name!r} has dtype {_dtype_name(tensor.dtype)}; backend {backend!r} "
+                f"{where!r}: tensor {name!r} has dtype {_dtype_name(found_dtype)}; backend {backend!r} "
                 f"with its saved config expects {_dtype_name(dtype)}"
             )
-        actual = tuple(tensor.shape)
         if len(actual) != len(shape) or any(e != 0 and a != e for a, e in zip(actual, shape, strict=False)):
             raise CheckpointError(
                 f"{where!r}: tensor {name!r} has shape {actual}; backend {backend!r} with its saved "

@@ -21,8 +21,8 @@ from typing import Any
 from fir_memory.errors import FirMemoryError
 
 _name_of: Callable[[type], str | None] | None = None
-_save: Callable[[Any, str | os.PathLike[str]], None] | None = None
-_load: Callable[[str | os.PathLike[str]], Any] | None = None
+_save: Callable[..., None] | None = None
+_load: Callable[..., Any] | None = None
 
 
 def install_registry(name_of: Callable[[type], str | None]) -> None:
@@ -31,9 +31,7 @@ def install_registry(name_of: Callable[[type], str | None]) -> None:
     _name_of = name_of
 
 
-def install_checkpoint_format(
-    save: Callable[[Any, str | os.PathLike[str]], None], load: Callable[[str | os.PathLike[str]], Any]
-) -> None:
+def install_checkpoint_format(save: Callable[..., None], load: Callable[..., Any]) -> None:
     """Install the checkpoint file format's writer and reader (called by :mod:`fir_memory.checkpoint`)."""
     global _save, _load
     _save, _load = save, load
@@ -44,15 +42,15 @@ def registry_name(cls: type) -> str | None:
     return None if _name_of is None else _name_of(cls)
 
 
-def save(memory: Any, path: str | os.PathLike[str]) -> None:
-    """Write ``memory`` to ``path`` in the installed checkpoint format."""
+def save(memory: Any, path: str | os.PathLike[str], **options: Any) -> None:
+    """Write ``memory`` to ``path`` in the installed checkpoint format (``options``: its keywords)."""
     if _save is None:
         raise FirMemoryError("no checkpoint format is installed: import fir_memory first")
-    _save(memory, path)
+    _save(memory, path, **options)
 
 
-def load(path: str | os.PathLike[str]) -> Any:
-    """Read the memory saved at ``path`` with the installed checkpoint format."""
+def load(path: str | os.PathLike[str], **options: Any) -> Any:
+    """Read the memory saved at ``path`` with the installed checkpoint format (``options``: its keywords)."""
     if _load is None:
         raise FirMemoryError("no checkpoint format is installed: import fir_memory first")
-    return _load(path)
+    return _load(path, **options)

@@ -207,6 +207,22 @@ class FearMemory(nn.Module, ABC, Generic[ConfigT]):
         ``(0, F)`` tensor is fine): checkpoints restore buffers at their saved size.
         """
 
+    def check_state(self, state: dict[str, Tensor]) -> None:  # noqa: B027  (optional hook)
+        """Check a checkpoint's tensors against this backend's mathematics before they are loaded.
+
+        :func:`fir_memory.load` calls it on the memory built from the checkpoint's config
+        and encoder state, after its own checks (every tensor's name, dtype and shape;
+        floats finite and bounded; labels 0 or 1; contents of one length) and before
+        :meth:`load_state_dict`. A backend overrides it to check what only it knows:
+        counts and statistics in range, tensors derived from others equal to what they
+        derive from, the buffers its config leaves empty empty. Raise
+        :class:`~fir_memory.errors.CheckpointError` naming the tensor and what was
+        expected; nothing by default.
+
+        Args:
+            state: the checkpoint's tensors by state-dict name (read-only: do not change them).
+        """
+
     def fit_features(self, train: Examples, heldout: Examples) -> list[dict[str, float]] | None:
         """Learn or store the encoded training examples.
 
@@ -605,22 +621,28 @@ class FearMemory(nn.Module, ABC, Generic[ConfigT]):
         """Mean recall of avoid and other on ``data``."""
         return metrics.balanced_accuracy(self.fear_of(data.obs), data.labels, threshold)
 
-    def save(self, path: str | os.PathLike[str]) -> None:
+    def save(self, path: str | os.PathLike[str], *, key: bytes | None = None) -> None:
         """Write config and tensors (memory contents included) to a safetensors checkpoint.
 
         Checkpoints hold float32 tensors: a memory cast to float64 is saved as a float32
-        copy (it loads as float32; call ``.double()`` again after loading).
+        copy (it loads as float32; call ``.double()`` again after loading). ``key`` (bytes)
+        signs the file with HMAC-SHA256, for checkpoints shared across a trust boundary:
+        ``fir_memory.load(path, key=key)`` then loads it only if it is signed with that key
+        (see :func:`fir_memory.checkpoint.save`).
         """
-        hooks.save(self if self.dtype == torch.float32 else copy.deepcopy(self).float(), path)
+        hooks.save(self if self.dtype == torch.float32 else copy.deepcopy(self).float(), path, key=key)
 
     @classmethod
-    def load(cls, path: str | os.PathLike[str]) -> FearMemory:
-        """Rebuild a saved memory through the registry (see :func:`fir_memory.load`).
+    def load(
+        cls, path: str | os.PathLike[str], *, allow_old_format: bool = False, key: bytes | None = None
+    ) -> FearMemory:
+        """Rebuild a saved memory through the registry (see :func:`fir_memory.load`, which takes
+        the same ``allow_old_format`` and ``key``).
 
         Raises:
             CheckpointTypeError: the file holds a memory of another class (a ``TypeError`` too).
         """
-        memory = hooks.load(path)
+        memory = hooks.load(path, allow_old_format=allow_old_format, key=key)
         if not isinstance(memory, cls):
             raise CheckpointTypeError(
                 f"{os.fspath(path)!r} holds a {type(memory).__name__}, not a {cls.__name__}"

@@ -110,7 +110,8 @@ def test_tensors_that_do_not_match_the_backend_are_refused(tmp_path, fitted_knn)
         tensors = {key: archive.get_tensor(key) for key in archive.keys()}
     tensors["unexpected"] = torch.zeros(1)
     save_file(tensors, path, metadata=metadata)
-    with pytest.raises(CheckpointError, match="does not match its digest"):
+    # Judged from the header, before any tensor is read or hashed: digest forged or not.
+    with pytest.raises(CheckpointError, match="does not match backend 'knn'.*'unexpected'"):
         fir_memory.load(path)
     metadata["sha256"] = digest(metadata, tensors)  # as a deliberate forgery would
     save_file(tensors, path, metadata=metadata)
