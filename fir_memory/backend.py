@@ -30,7 +30,7 @@ from fir_memory.errors import (
 )
 from fir_memory.growable import Growable, append_rows
 from fir_memory.memory import Examples, FearMemory, FitReport
-from fir_memory.settings import Settings, require
+from fir_memory.settings import Settings, require, require_positive
 from fir_memory.training import (
     EpisodeForward,
     EpisodicConfig,
@@ -67,6 +67,7 @@ __all__ = [
     "append_rows",
     "fear_loss",
     "require",
+    "require_positive",
     "sample_episode",
     "train_episodes",
 ]

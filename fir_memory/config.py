@@ -19,16 +19,26 @@ from dataclasses import dataclass
 from typing import Any, ClassVar, Literal, TypeVar
 
 from fir_memory.errors import ConfigError
-from fir_memory.settings import FLOAT32_MAX, Settings, check_field_types, check_size_limits, require
+from fir_memory.settings import (
+    FLOAT32_MAX,
+    FLOAT32_TINY,
+    Settings,
+    check_field_types,
+    check_size_limits,
+    require,
+    require_positive,
+)
 
 __all__ = [
     "FLOAT32_MAX",
+    "FLOAT32_TINY",
     "TRAINING_LIMITS",
     "ConfigT",
     "MemoryConfig",
     "check_field_types",
     "check_size_limits",
     "require",
+    "require_positive",
 ]
 
 ConfigT = TypeVar("ConfigT", bound="MemoryConfig")
@@ -78,7 +88,7 @@ class MemoryConfig(Settings):
     def validate(self) -> None:
         """Check ranges and relations between fields; subclasses extend it and call super()."""
         if self.focus_sigma is not None:
-            require(self, "focus_sigma", self.focus_sigma > 0, "a positive number or None")
+            require_positive(self, "focus_sigma", or_none=True)
             require(self, "encoder", self.encoder == "minigrid", '"minigrid" when focus_sigma is set')
         if not self.standardize:
             require(self, "standardize", self.encoder == "vector", 'True unless encoder is "vector"')

@@ -89,7 +89,9 @@ class EpisodicMemory(FearMemory[ConfigT]):
         parameters = self.trainable_parameters()
         result = None
         if parameters:
-            result = train_episodes(self.episode, parameters, training, validation, self.config)
+            result = train_episodes(
+                self.episode, parameters, training, validation, self.config, name=self.name
+            )
             self.fit_details.update(result.details())
             self.fit_details.update(self.after_training(training, validation))
         with torch.no_grad():

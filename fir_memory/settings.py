@@ -29,10 +29,15 @@ from typing import Any, ClassVar, Literal
 
 import numpy as np
 
-from fir_memory.errors import ConfigError
+from fir_memory.errors import ConfigError, InvalidArgumentError
 
 FLOAT32_MAX = 3.4028234663852886e38
 """The largest finite float32: a float field beyond it would overflow the tensors it sets."""
+FLOAT32_TINY = 1.1754943508222875e-38
+"""The smallest positive normal float32: a field that must be positive is at least this, since a
+smaller number is 0 (or loses its precision) in the float32 tensors it sets."""
+SEED_LIMIT = 2**32
+"""Seeds are integers in [0, SEED_LIMIT): what torch, numpy and every seeded library accept alike."""
 
 
 class Settings:
@@ -82,6 +87,39 @@ def require(settings: Any, field: str, ok: bool, expected: str) -> None:
         raise ConfigError(
             f"{type(settings).__name__}.{field} must be {expected}, got {show(value)}", field=field
         )
+
+
+def require_positive(
+    settings: Any, field: str, *, maximum: float | None = None, or_none: bool = False
+) -> None:
+    """Require a float field positive in float32 (at least :data:`FLOAT32_TINY`) and at most ``maximum``.
+
+    ``1e-45`` passes a plain ``> 0`` check but is 0 in float32; a divisor or a step size
+    that small breaks the tensors it sets. A None value passes where ``or_none``.
+    """
+    value = getattr(settings, field)
+    if or_none and value is None:
+        return
+    expected = "a positive number" if maximum is None else f"a positive number at most {maximum:g}"
+    expected += f" (at least {FLOAT32_TINY:.4g}, float32's smallest normal)"
+    if or_none:
+        expected += " or None"
+    ok = value >= FLOAT32_TINY and (maximum is None or value <= maximum)
+    require(settings, field, ok, expected)
+
+
+def check_seed(seed: Any, what: str = "seed") -> int:
+    """A seed as an int, after checking it is an integer in [0, 2**32) (:data:`SEED_LIMIT`).
+
+    Floats are refused rather than truncated, booleans rather than taken for 0 and 1.
+
+    Raises:
+        InvalidArgumentError: ``seed`` is not such an integer (the message names ``what``).
+    """
+    if isinstance(seed, (int, np.integer)) and not isinstance(seed, (bool, np.bool_)):
+        if 0 <= seed < SEED_LIMIT:
+            return int(seed)
+    raise InvalidArgumentError(f"{what} must be an integer in [0, 2**32), got {show(seed)}")
 
 
 def check_field_types(settings: Any) -> None:

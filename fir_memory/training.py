@@ -16,20 +16,25 @@ from the training examples).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 
 import torch
 from torch import Tensor, nn
 
-from fir_memory.config import MemoryConfig, require
-from fir_memory.errors import DataError
+from fir_memory.config import MemoryConfig, require, require_positive
+from fir_memory.errors import ConfigError, DataError
 from fir_memory.memory import Examples
 
 EpisodeForward = Callable[[Tensor, Tensor, Tensor], Tensor]
 """``forward(support_features, support_labels, query_features) -> query fear (Q,) in [0, 1]``."""
 
 _EPS = 1e-6
+
+MAX_LEARNING_RATE = 1.0
+"""The largest learning rate a config takes: Adam moves each parameter by about this much per step,
+and beyond it training only diverges (a fit that diverges anyway fails, see :func:`train_episodes`)."""
 
 
 @dataclass
@@ -59,10 +64,10 @@ class EpisodicConfig(MemoryConfig):
         require(self, "query_per_class", self.query_per_class >= 1, "an integer >= 1")
         if self.support_per_class is not None:
             require(self, "support_per_class", self.support_per_class >= 1, "an integer >= 1 or None")
-        require(self, "learning_rate", self.learning_rate > 0, "a positive number")
+        require_positive(self, "learning_rate", maximum=MAX_LEARNING_RATE)
         require(self, "weight_decay", self.weight_decay >= 0, "a number >= 0")
         if self.max_grad_norm is not None:
-            require(self, "max_grad_norm", self.max_grad_norm > 0, "a positive number or None")
+            require_positive(self, "max_grad_norm", or_none=True)
         require(self, "eval_every", self.eval_every >= 1, "an integer >= 1")
         if self.target_accuracy is not None:
             require(self, "target_accuracy", 0 < self.target_accuracy <= 1, "a share in (0, 1] or None")
@@ -139,6 +144,8 @@ def train_episodes(
     train: Examples,
     heldout: Examples,
     config: EpisodicConfig,
+    *,
+    name: str | None = None,
 ) -> TrainingResult:
     """Train ``parameters`` so that ``forward`` classifies queries from a written support set.
 
@@ -148,12 +155,17 @@ def train_episodes(
         train: training examples (support and queries are drawn from them).
         heldout: examples used for the periodic evaluation and the target only; may be empty.
         config: loop settings.
+        name: the backend's name, for the error of a fit that diverges (None: the name of the
+            memory whose method ``forward`` is, if it is one).
 
     Returns:
         A :class:`TrainingResult`.
 
     Raises:
         DataError: ``config.target_accuracy`` is set but there are no held-out examples.
+        ConfigError: training diverged: the fear, the loss or a parameter became NaN or infinite
+            (checked every episode, the parameters at every evaluation); ``error.field`` is
+            ``"learning_rate"``, and the message suggests a smaller one.
     """
     if config.target_accuracy is not None and len(heldout) == 0:
         raise DataError(
@@ -170,6 +182,8 @@ def train_episodes(
     for episode in range(1, config.episodes + 1):
         support, query = sample_episode(train.labels, config.query_per_class, config.support_per_class)
         fear = forward(train.features[support], train.labels[support], train.features[query])
+        if not bool(torch.isfinite(fear).all()):
+            raise _diverged(forward, name, config, episode, "its fear became NaN or infinite")
         loss = fear_loss(fear, train.labels[query])
         optimiser.zero_grad()
         loss.backward()
@@ -177,9 +191,13 @@ def train_episodes(
             nn.utils.clip_grad_norm_(params, config.max_grad_norm)
         optimiser.step()
         losses.append(float(loss.detach()))
+        if not math.isfinite(losses[-1]):
+            raise _diverged(forward, name, config, episode, f"its loss became {losses[-1]}")
         hits.append(float(((fear.detach() >= 0.5) == (train.labels[query] == 1)).float().mean()))
         result.episodes_run = episode
         if episode % config.eval_every == 0 or episode == config.episodes:
+            if not all(bool(torch.isfinite(p).all()) for p in params):
+                raise _diverged(forward, name, config, episode, "its parameters became NaN or infinite")
             accuracy = _heldout_accuracy(forward, train, heldout)
             result.heldout_accuracy = accuracy
             entry = {"episode": float(episode), "loss": sum(losses) / len(losses)}
@@ -196,6 +214,21 @@ def train_episodes(
                 result.reached_target = True
                 break
     return result
+
+
+def _diverged(
+    forward: EpisodeForward, name: str | None, config: EpisodicConfig, episode: int, what: str
+) -> ConfigError:
+    """The error of a fit whose training diverged at ``episode``."""
+    if name is None:
+        name = getattr(getattr(forward, "__self__", None), "name", None)
+    who = f"the {name} memory" if name else "the memory"
+    rate = config.learning_rate
+    return ConfigError(
+        f"training {who} diverged at episode {episode} of {config.episodes}: {what}. "
+        f"Its learning_rate {rate:g} is too large for these examples; try a smaller one (e.g. {rate / 10:g})",
+        field="learning_rate",
+    )
 
 
 def _heldout_accuracy(forward: EpisodeForward, train: Examples, heldout: Examples) -> float | None:

@@ -90,7 +90,6 @@ examples at once, up to float rounding of the projection.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import Any, ClassVar, Literal
 
@@ -105,6 +104,7 @@ from fir_memory.backend import (
     TrainingResult,
     append_rows,
     require,
+    require_positive,
 )
 from fir_memory_hopfield.retrieval import retrieve
 
@@ -140,7 +140,7 @@ class HopfieldConfig(EpisodicConfig):
 
     def validate(self) -> None:
         super().validate()
-        require(self, "beta", self.beta > 0 and math.isfinite(self.beta), "a positive finite number")
+        require_positive(self, "beta")
         require(self, "projection_dim", self.projection_dim >= 1, "an integer >= 1")
         require(self, "update_steps", self.update_steps >= 0, "an integer >= 0")
         require(

@@ -54,7 +54,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from fir_memory.backend import Examples, FearMemory, MemoryConfig, append_rows, require
+from fir_memory.backend import Examples, FearMemory, MemoryConfig, append_rows, require, require_positive
 from fir_memory_knn import search
 from fir_memory_knn.search import SMALL_ROWS, BinaryIndex, DenseIndex, SmallBinaryIndex, unpack_bits
 
@@ -90,8 +90,8 @@ class KNNConfig(MemoryConfig):
     def validate(self) -> None:
         super().validate()
         require(self, "k", self.k >= 1, "a positive integer")
-        require(self, "delta", self.delta > 0, "a positive number")
-        require(self, "bandwidth", self.bandwidth > 0, "a positive number")
+        require_positive(self, "delta")  # 1e-45 is > 0, but 0 in float32
+        require_positive(self, "bandwidth")
 
 
 class Indexes(NamedTuple):

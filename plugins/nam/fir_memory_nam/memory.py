@@ -74,6 +74,7 @@ from fir_memory.backend import (
     Examples,
     TrainingResult,
     require,
+    require_positive,
     train_episodes,
 )
 from fir_memory_nam import primitives
@@ -122,9 +123,9 @@ class NAMConfig(EpisodicConfig):
         require(self, "key_dim", self.key_dim >= 1, "an integer >= 1")
         require(self, "write_probability", 0 < self.write_probability <= 1, "a probability in (0, 1]")
         require(self, "erase_probability", 0 <= self.erase_probability <= 1, "a probability in [0, 1]")
-        require(self, "scale", 0 < self.scale < math.inf, "a positive finite number")
+        require_positive(self, "scale")
         require(self, "calibration_episodes", self.calibration_episodes >= 0, "an integer >= 0")
-        require(self, "calibration_learning_rate", self.calibration_learning_rate > 0, "a positive number")
+        require_positive(self, "calibration_learning_rate", maximum=1.0)  # as learning_rate
 
 
 def balance_weights(mass: Tensor) -> Tensor:

@@ -52,6 +52,7 @@ from fir_memory.backend import (
     TrainingResult,
     append_rows,
     require,
+    require_positive,
 )
 from fir_memory_ntm import addressing
 from fir_memory_ntm.array_reading import ArrayReader
@@ -116,7 +117,7 @@ class NTMConfig(EpisodicConfig):
             require(self, "slots", self.slots >= 1, "an integer >= 1 or None")
         require(self, "usage_decay", 0 <= self.usage_decay < 1, "a number in [0, 1)")
         require(self, "head_hidden", self.head_hidden >= 1, "an integer >= 1")
-        require(self, "max_strength", self.max_strength > 0, "a positive number")
+        require_positive(self, "max_strength")
 
 
 class MemoryState(NamedTuple):
