@@ -118,3 +118,20 @@ def test_4_a_real_backend_names_itself_when_its_training_diverges(small_phobia, 
     monkeypatch.setattr(memory, "episode", lambda *args: episode(*args) * math.nan)
     with pytest.raises(ConfigError, match="the hopfield memory diverged at episode 1"):
         memory.fit(small_phobia)
+
+
+# -- 3. bounded settings -----------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("field", "value"),
+    [("reservoir", 10**10), ("far", 10**9), ("radius", 10**9)],  # 1.34 TiB and 137 GiB today
+)
+def test_3_experience_settings_bound_what_they_allocate(field, value):
+    from fir_memory.forms.experience import ExperienceSettings
+
+    values = {field: value, "far": max(value, 4)} if field == "radius" else {field: value}
+    with pytest.raises(ConfigError, match=f"{field} must be at most") as caught:
+        ExperienceSettings(**values)
+    assert caught.value.field == field
+    assert ExperienceSettings(reservoir=1_000_000, far=10_000).reservoir == 1_000_000

@@ -31,9 +31,9 @@ once per label (``dedupe``).
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -67,6 +67,10 @@ class ExperienceSettings(Settings):
     """Other examples drawn from the reservoir per avoid example written."""
     dedupe: bool = True
     """Write each distinct view at most once per label."""
+
+    size_limits: ClassVar[Mapping[str, int]] = {"radius": 10_000, "far": 10_000, "reservoir": 1_000_000}
+    """The ring holds ``far`` views per env and the reservoir ``reservoir`` views, allocated at the first
+    step: bounded so that a typo cannot ask for terabytes (a million MiniGrid views are 147 MB)."""
 
     def validate(self) -> None:
         require(self, "radius", self.radius >= 1, "a positive integer")
