@@ -341,7 +341,10 @@ def load(
             module's docstring for every check); the message names the field or tensor.
         UnknownBackendError, BackendImportError: its backend is not installed or fails
             to import.
+        ArgumentTypeError: ``path`` is not a path (None, a number).
     """
+    if not isinstance(path, (str, bytes, os.PathLike)):
+        raise ArgumentTypeError(f"expected a path (a str or os.PathLike) of a checkpoint, got {path!r}")
     where = os.fspath(path)
     if key is not None:
         key = _check_key(key)

@@ -13,13 +13,15 @@ import json
 import math
 import numbers
 import os
+import stat
+import struct
 import zipfile
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
-from fir_memory.errors import DataError, MissingDataError
+from fir_memory.errors import ArgumentTypeError, DataError, MissingDataError
 
 AVOID = 1
 """The label of a dangerous situation, one to fear."""
@@ -29,6 +31,13 @@ OTHER = 0
 MAX_LOAD_BYTES = 256 * 1024 * 1024
 """Default bound on the uncompressed size of a dataset that :meth:`PhobiaDataset.load` reads (256 MiB,
 about 1.8 million MiniGrid views)."""
+
+MAX_MEMBERS = 64
+"""Most arrays an ``.npz`` that :meth:`PhobiaDataset.load` reads may hold (:meth:`PhobiaDataset.save`
+writes 3): counted from the archive's last record, before its directory is read."""
+
+_MAX_DIRECTORY = 1024 * 1024
+"""Largest zip directory read (the names and sizes of at most :data:`MAX_MEMBERS` arrays)."""
 
 
 @dataclass
@@ -105,11 +114,34 @@ class PhobiaDataset:
         )
 
     def save(self, path: str | os.PathLike[str]) -> None:
-        """Write the dataset to a compressed ``.npz`` file (no pickled objects)."""
-        with open(path, "wb") as handle:
-            np.savez_compressed(
-                handle, obs=self.obs, labels=self.labels, meta=np.array(json.dumps(self.meta))
+        """Write the dataset to a compressed ``.npz`` file (no pickled objects).
+
+        Raises:
+            DataError: ``meta`` is not JSON (a value JSON cannot hold, or NaN or infinity), or
+                ``path`` is a folder, lies in a folder that does not exist, or cannot be written;
+                nothing is written then.
+        """
+        where = _path(path)
+        try:
+            meta = json.dumps(self.meta, allow_nan=False)
+        except (TypeError, ValueError) as error:  # not JSON, NaN or infinite numbers, a cycle
+            raise DataError(
+                f"meta must be JSON-ready (strings, finite numbers, lists, dicts): {error}"
+            ) from None
+        if os.path.isdir(where):
+            raise DataError(f"{where!r} is a folder; save a phobia dataset to a file in it (e.g. data.npz)")
+        folder = os.path.dirname(where) or "."
+        if not os.path.isdir(folder):
+            raise DataError(
+                f"cannot save a phobia dataset to {where!r}: the folder {folder!r} does not exist"
             )
+        try:
+            with open(where, "wb") as handle:
+                np.savez_compressed(handle, obs=self.obs, labels=self.labels, meta=np.array(meta))
+        except OSError as error:
+            raise DataError(
+                f"cannot save a phobia dataset to {where!r}: {error.strerror or error}"
+            ) from error
 
     @classmethod
     def load(cls, path: str | os.PathLike[str], *, max_bytes: int = MAX_LOAD_BYTES) -> PhobiaDataset:
@@ -127,16 +159,23 @@ class PhobiaDataset:
 
         Raises:
             MissingDataError: no file at ``path`` (also a ``FileNotFoundError``).
-            DataError: the file is not a phobia dataset, is damaged, or is larger than ``max_bytes``.
+            DataError: the file is not a regular file (a folder, FIFO or device), not a phobia
+                dataset, is damaged, holds more than :data:`MAX_MEMBERS` arrays, or is larger than
+                ``max_bytes``.
         """
-        where = os.fspath(path)
-        if not os.path.exists(where):
-            raise MissingDataError(f"no phobia dataset at {where!r}")
-        if os.path.isdir(where):
-            raise DataError(f"{where!r} is a folder, not a phobia dataset (.npz)")
+        where = _path(path)
+        if not _is_integer(max_bytes) or max_bytes < 1:
+            raise DataError(f"max_bytes must be a positive integer, got {max_bytes!r}")
+        with _open_regular(where, max_bytes) as handle:
+            return cls._read(handle, where, max_bytes)
+
+    @classmethod
+    def _read(cls, handle: Any, where: str, max_bytes: int) -> PhobiaDataset:
         try:
-            _check_archive(where, max_bytes)
-            with np.load(where, allow_pickle=False) as archive:
+            _check_members(handle, where)
+            _check_archive(handle, where, max_bytes)
+            handle.seek(0)
+            with np.load(handle, allow_pickle=False) as archive:
                 missing = {"obs", "labels", "meta"} - set(archive.files)
                 if missing:
                     raise DataError(f"{where!r} lacks the arrays {sorted(missing)}")
@@ -173,16 +212,91 @@ def _seed(seed: Any) -> int:
     return int(seed)
 
 
-def _check_archive(where: str, max_bytes: int) -> None:
+def _path(path: Any) -> str:
+    """``path`` as a string, refusing what is not a path (None, a number)."""
+    if not isinstance(path, (str, bytes, os.PathLike)):
+        raise ArgumentTypeError(f"expected a path (a str or os.PathLike) of a phobia dataset, got {path!r}")
+    where = os.fspath(path)
+    return where.decode(errors="surrogateescape") if isinstance(where, bytes) else where
+
+
+def _open_regular(where: str, max_bytes: int) -> Any:
+    """Open ``where`` for reading if it is a regular file of at most ``max_bytes`` bytes.
+
+    Opened without blocking and judged by what was opened (``fstat``): a FIFO would block
+    its reader forever, and a device such as ``/dev/zero`` never ends.
+    """
+    try:
+        descriptor = os.open(where, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_BINARY", 0))
+    except FileNotFoundError:
+        raise MissingDataError(f"no phobia dataset at {where!r}") from None
+    except IsADirectoryError:  # (where a folder cannot be opened at all)
+        raise DataError(f"{where!r} is a folder, not a phobia dataset (.npz)") from None
+    except OSError as error:
+        raise DataError(f"cannot read {where!r}: {error.strerror or error}") from None
+    try:
+        info = os.fstat(descriptor)
+        if stat.S_ISDIR(info.st_mode):
+            raise DataError(f"{where!r} is a folder, not a phobia dataset (.npz)")
+        if not stat.S_ISREG(info.st_mode):
+            raise DataError(
+                f"{where!r} is not a regular file (a FIFO, device or socket): a phobia dataset is a .npz file"
+            )
+        if info.st_size > max_bytes:
+            raise DataError(
+                f"{where!r} is {info.st_size:,} bytes, more than max_bytes ({max_bytes:,}); "
+                "pass a larger max_bytes to load it"
+            )
+        return os.fdopen(descriptor, "rb")
+    except BaseException:
+        os.close(descriptor)
+        raise
+
+
+def _check_members(handle: Any, where: str) -> None:
+    """Refuse an archive of more than :data:`MAX_MEMBERS` members, from its end record alone.
+
+    ``zipfile`` reads the whole directory (an object per member) before anything can be
+    counted: 100,000 tiny members took seconds. The end record says how many there are.
+    """
+    handle.seek(0, os.SEEK_END)
+    size = handle.tell()
+    tail_size = min(size, 22 + 65535)  # the end record: 22 bytes and a comment of up to 64 KiB
+    handle.seek(size - tail_size)
+    tail = handle.read(tail_size)
+    at = tail.rfind(b"PK\x05\x06")
+    if at < 0 or len(tail) - at < 22:
+        raise DataError(f"{where!r} is not a phobia dataset: it is not an .npz (zip) archive")
+    members, directory = struct.unpack("<HI", tail[at + 10 : at + 16])
+    if members == 0xFFFF or directory == 0xFFFFFFFF:  # a ZIP64 end record says more
+        locator = tail[at - 20 : at] if at >= 20 else b""
+        if locator[:4] != b"PK\x06\x07":
+            raise DataError(f"{where!r} is damaged: its ZIP64 end record is missing")
+        (offset,) = struct.unpack("<Q", locator[8:16])
+        handle.seek(offset)
+        record = handle.read(56)
+        if len(record) < 56 or record[:4] != b"PK\x06\x06":
+            raise DataError(f"{where!r} is damaged: its ZIP64 end record is missing")
+        members, directory = struct.unpack("<QQ", record[32:48])
+    if members > MAX_MEMBERS or directory > _MAX_DIRECTORY:
+        raise DataError(
+            f"{where!r} is not a phobia dataset: it holds {members:,} arrays in a directory of "
+            f"{directory:,} bytes, more than the {MAX_MEMBERS} arrays a dataset may hold"
+        )
+    handle.seek(0)
+
+
+def _check_archive(handle: Any, where: str, max_bytes: int) -> None:
     """Refuse an ``.npz`` whose declared sizes exceed ``max_bytes``, before decompressing anything.
 
     Both the zip's own size of each member and the shape its ``.npy`` header declares
     are checked: numpy allocates what the header declares before it reads the data.
     """
-    if not zipfile.is_zipfile(where):
+    if not zipfile.is_zipfile(handle):
         raise DataError(f"{where!r} is not a phobia dataset: it is not an .npz (zip) archive")
+    handle.seek(0)
     total = 0
-    with zipfile.ZipFile(where) as archive:
+    with zipfile.ZipFile(handle) as archive:
         for info in archive.infolist():
             total += info.file_size
             if total > max_bytes:

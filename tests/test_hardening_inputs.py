@@ -6,9 +6,9 @@ numpy or torch exception, a silent truncation, or an input accepted that should 
 
 from __future__ import annotations
 
-import json
 import math
 import os
+import struct
 import threading
 import time
 import zipfile
@@ -91,7 +91,10 @@ def test_4_a_fit_whose_fear_turns_nan_fails_naming_the_backend_and_the_learning_
         return fear * math.nan if len(calls) >= 4 else fear
 
     config = EpisodicConfig(encoder="vector", episodes=50, learning_rate=0.3)
-    with pytest.raises(ConfigError, match=r"probe memory diverged at episode 4 of 50: its fear became NaN.*smaller one \(e.g. 0.03\)") as caught:
+    with pytest.raises(
+        ConfigError,
+        match=r"probe memory diverged at episode 4 of 50: its fear became NaN.*smaller one \(e.g. 0.03\)",
+    ) as caught:
         train_episodes(forward, [weight], _examples(), _examples(0), config, name="probe")
     assert caught.value.field == "learning_rate"
 
@@ -135,3 +138,105 @@ def test_3_experience_settings_bound_what_they_allocate(field, value):
         ExperienceSettings(**values)
     assert caught.value.field == field
     assert ExperienceSettings(reservoir=1_000_000, far=10_000).reservoir == 1_000_000
+
+
+# -- 3. bounded dataset files ------------------------------------------------------------------
+
+
+def _load_in_thread(path):
+    """PhobiaDataset.load(path) in a daemon thread: (finished, error) after at most 20 s."""
+    outcome = {}
+
+    def run():
+        try:
+            PhobiaDataset.load(path)
+        except BaseException as error:  # noqa: BLE001  (reported to the test)
+            outcome["error"] = error
+
+    thread = threading.Thread(target=run, daemon=True)
+    thread.start()
+    thread.join(20)
+    return not thread.is_alive(), outcome.get("error")
+
+
+@pytest.mark.skipif(not hasattr(os, "mkfifo"), reason="no FIFOs here")
+def test_3_a_fifo_is_refused_at_once_not_read_forever(tmp_path):
+    fifo = tmp_path / "fifo.npz"
+    os.mkfifo(fifo)
+    finished, error = _load_in_thread(fifo)
+    if not finished:  # release the reader that hangs, so that the suite goes on
+        os.close(os.open(fifo, os.O_WRONLY | os.O_NONBLOCK))
+    assert finished, "load blocked on a FIFO"
+    assert isinstance(error, DataError) and "not a regular file" in str(error)
+
+
+@pytest.mark.skipif(not os.path.exists("/dev/zero"), reason="no /dev/zero here")
+def test_3_a_device_is_refused_not_read_until_memory_runs_out():
+    finished, error = _load_in_thread("/dev/zero")
+    assert finished
+    assert isinstance(error, DataError) and "not a regular file" in str(error)
+
+
+def test_3_an_archive_of_many_members_is_refused_before_its_directory_is_read(tmp_path):
+    member = tmp_path / "tiny.npy"
+    np.save(member, np.zeros(1, np.uint8))
+    path = tmp_path / "many.npz"
+    with zipfile.ZipFile(path, "w") as archive:
+        for index in range(1000):
+            archive.write(member, f"a{index}.npy")
+    start = time.perf_counter()
+    with pytest.raises(DataError, match="holds 1,000 arrays"):
+        PhobiaDataset.load(path)
+    assert time.perf_counter() - start < 1.0
+
+
+def test_3_a_zip64_archive_is_counted_from_its_zip64_record(tmp_path):
+    # The end records of an archive claiming 100,000 members (as 100,000 tiny arrays would).
+    record = b"PK\x06\x06" + struct.pack("<QHHIIQQQQ", 44, 45, 45, 0, 0, 100_000, 100_000, 5_000_000, 0)
+    locator = b"PK\x06\x07" + struct.pack("<IQI", 0, 0, 1)
+    end = b"PK\x05\x06" + struct.pack("<HHHHIIH", 0, 0, 0xFFFF, 0xFFFF, 0xFFFFFFFF, 0xFFFFFFFF, 0)
+    path = tmp_path / "zip64.npz"
+    path.write_bytes(record + locator + end)
+    with pytest.raises(DataError, match="holds 100,000 arrays"):
+        PhobiaDataset.load(path)
+
+
+def test_3_a_file_larger_than_max_bytes_is_refused_before_it_is_read(tmp_path, small_phobia):
+    path = tmp_path / "data.npz"
+    small_phobia.save(path)
+    with pytest.raises(DataError, match="more than max_bytes"):
+        PhobiaDataset.load(path, max_bytes=os.path.getsize(path) - 1)
+    with pytest.raises(DataError, match="max_bytes must be a positive integer"):
+        PhobiaDataset.load(path, max_bytes=0)
+    assert len(PhobiaDataset.load(path)) == len(small_phobia)
+
+
+# -- 4. saving datasets, and paths that are not paths ----------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("meta", "why"),
+    [({"when": object()}, "not JSON serializable"), ({"score": math.nan}, "Out of range float")],
+)
+def test_4_dataset_meta_that_is_not_json_is_refused_before_anything_is_written(tmp_path, meta, why):
+    data = PhobiaDataset(np.zeros((2, 3), np.float32), np.array([0, 1]), meta)
+    path = tmp_path / "data.npz"
+    with pytest.raises(DataError, match=f"meta must be JSON-ready.*{why}"):
+        data.save(path)
+    assert not path.exists()
+
+
+def test_4_saving_a_dataset_into_a_folder_or_a_missing_folder_names_the_folder(tmp_path):
+    data = PhobiaDataset(np.zeros((2, 3), np.float32), np.array([0, 1]))
+    with pytest.raises(DataError, match="is a folder"):
+        data.save(tmp_path)
+    with pytest.raises(DataError, match="folder .*missing.* does not exist"):
+        data.save(tmp_path / "missing" / "data.npz")
+
+
+@pytest.mark.parametrize("path", [123, None])
+def test_4_a_path_that_is_not_a_path_is_a_library_error(path):
+    data = PhobiaDataset(np.zeros((2, 3), np.float32), np.array([0, 1]))
+    for call in (lambda: PhobiaDataset.load(path), lambda: data.save(path), lambda: fir_memory.load(path)):
+        with pytest.raises(ArgumentTypeError, match="expected a path"):
+            call()
