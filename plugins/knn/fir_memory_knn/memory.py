@@ -54,7 +54,15 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from fir_memory.backend import Examples, FearMemory, MemoryConfig, append_rows, require, require_positive
+from fir_memory.backend import (
+    CheckpointError,
+    Examples,
+    FearMemory,
+    MemoryConfig,
+    append_rows,
+    require,
+    require_positive,
+)
 from fir_memory_knn import search
 from fir_memory_knn.search import SMALL_ROWS, BinaryIndex, DenseIndex, SmallBinaryIndex, unpack_bits
 
@@ -172,6 +180,71 @@ class KNNMemory(FearMemory[KNNConfig]):
 
     def stored_count(self) -> int:
         return self._buffers["values"].shape[0]
+
+    def check_state(self, state: dict[str, Tensor]) -> None:
+        # The config and encoder decide one storage (see binary); the other stays empty. Bit-packed
+        # rows have 0 in their padding bits, and popcounts are their row sums (what the search adds
+        # to each distance): a count that disagrees would give other neighbours, or index out of
+        # the kernel's weights. The feature weights are ReliefF's (in [0, 1], the largest 1) or none.
+        rows = len(state["values"])
+        binary = self.binary
+        why = f"metric {self.config.metric!r} with the {self.config.encoder} encoder stores examples " + (
+            "bit-packed (packed, popcounts)" if binary else "as float rows (keys)"
+        )
+        used, unused = (
+            (("packed", "popcounts"), ("keys",)) if binary else (("keys",), ("packed", "popcounts"))
+        )
+        for name in unused:
+            if len(state[name]):
+                raise CheckpointError(f"tensor {name!r} holds {len(state[name])} rows; expected none: {why}")
+        for name in used:
+            if len(state[name]) != rows:
+                raise CheckpointError(
+                    f"tensor {name!r} holds {len(state[name])} rows for {rows} labels in 'values'; expected "
+                    f"one per stored example: {why}"
+                )
+        width = self.encoder.feature_dim or 0
+        if binary and rows:
+            packed, popcounts = state["packed"], state["popcounts"]
+            ones = self.encoder.ones_per_view
+            for start in range(0, rows, 1 << 16):  # bounded memory: 64 Ki rows unpacked at a time
+                bits = unpack_bits(packed[start : start + (1 << 16)]).to(torch.int32)
+                padding = bits[:, width:].any(dim=1)
+                if bool(padding.any()):
+                    row = start + int(padding.nonzero()[0, 0])
+                    raise CheckpointError(
+                        f"tensor 'packed' has bits set beyond the {width} features in row {row}; expected 0"
+                    )
+                counts = bits.sum(dim=1)
+                wrong = counts != popcounts[start : start + len(counts)].to(torch.int32)
+                if bool(wrong.any()):
+                    row = start + int(wrong.nonzero()[0, 0])
+                    raise CheckpointError(
+                        f"tensor 'popcounts' holds {int(popcounts[row])} for row {row}; expected the row's "
+                        f"number of ones in 'packed', {int(counts[row - start])}"
+                    )
+                bad = counts != ones if ones is not None else counts > search.MAX_ONES
+                if bool(bad.any()):
+                    row = start + int(bad.nonzero()[0, 0])
+                    expected = (
+                        f"{ones}, as in every view" if ones is not None else f"at most {search.MAX_ONES}"
+                    )
+                    raise CheckpointError(
+                        f"stored row {row} of 'packed' has {int(counts[row - start])} ones; "
+                        + f"expected {expected}"
+                    )
+        scale = state.get("feature_scale")
+        if scale is not None and scale.numel():
+            if not self.weighted:
+                raise CheckpointError(
+                    f"tensor 'feature_scale' holds {scale.numel()} feature weights; expected none: only "
+                    "dense vectors that the encoder standardises are weighted"
+                )
+            if scale.shape != (width,) or bool((scale < 0).any()) or float(scale.max()) != 1.0:
+                raise CheckpointError(
+                    f"tensor 'feature_scale' holds {scale.numel()} weights from {float(scale.min()):.3g} to "
+                    f"{float(scale.max()):.3g}; expected {width}, one per feature, in [0, 1], the largest 1"
+                )
 
     def _apply(self, fn: Any, *args: Any, **kwargs: Any) -> KNNMemory:
         self._indexes = None  # built for the tensors as they were (device, dtype): rebuilt on the next search
