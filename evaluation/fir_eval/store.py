@@ -210,7 +210,25 @@ class ResultStore:
 
     def done_keys(self) -> set[str]:
         """Keys of every stored cell."""
-        return {key for (key,) in self._db.execute("SELECT key FROM cells")}
+        with self._reading():
+            return {key for (key,) in self._db.execute("SELECT key FROM cells")}
+
+    @contextmanager
+    def _reading(self) -> Iterator[None]:
+        """Turn sqlite's errors on a read (a damaged page, a missing table) into one :class:`StoreError`."""
+        try:
+            yield
+        except sqlite3.DatabaseError as error:
+            text = str(error)
+            if "no such table" in text:
+                raise StoreError(
+                    f"{self.path!r} is not a complete fir-eval results store: {text} (expected the tables "
+                    "meta, cells and claims)"
+                ) from error
+            raise StoreError(
+                f"cannot read the results store {self.path!r}: {text} (the file is damaged; restore it from "
+                "a copy, or give another --store)"
+            ) from error
 
     def put(self, cell: Cell, result: CellResult, *, run_id: str) -> None:
         """Store one finished cell and commit at once.
@@ -348,16 +366,18 @@ class ResultStore:
         if clauses:
             query += " WHERE " + " AND ".join(clauses)
         self.corrupt = []
-        return list(self._iterate(query + " ORDER BY finished_at", args))
+        with self._reading():
+            return list(self._iterate(query + " ORDER BY finished_at", args))
 
     def experiments(self) -> list[tuple[str, str, int, float]]:
         """(experiment, preset, cells, last finished) of every stored experiment, newest last."""
-        return list(
-            self._db.execute(
-                "SELECT experiment, preset, COUNT(*), MAX(finished_at) FROM cells "
-                "GROUP BY experiment, preset ORDER BY MAX(finished_at)"
+        with self._reading():
+            return list(
+                self._db.execute(
+                    "SELECT experiment, preset, COUNT(*), MAX(finished_at) FROM cells "
+                    "GROUP BY experiment, preset ORDER BY MAX(finished_at)"
+                )
             )
-        )
 
     def _iterate(self, query: str, args: list[Any]) -> Iterator[Row]:
         for values in self._db.execute(query, args):
@@ -385,6 +405,8 @@ def _row(values: tuple[Any, ...]) -> Row:
                              ("versions", versions, dict)):  # fmt: skip
         decoded[name] = _json(name, text, kind)
     report = None if fit_report in (None, "") else _json("fit_report", fit_report, dict)
+    _check_config(decoded["config"])
+    _check_curves(decoded["curves"])
     return Row(
         key, experiment, preset, condition, backend, env_id, seed,
         decoded["config"], decoded["backend_config"], decoded["metrics"], decoded["curves"],
@@ -397,6 +419,42 @@ def _json(name: str, text: Any, kind: type) -> Any:
     value = json.loads(text)
     _expect(isinstance(value, kind), name, f"a JSON {'object' if kind is dict else 'array'}", value)
     return value
+
+
+def _number(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def _check_config(config: dict[str, Any]) -> None:
+    """The stored EvalConfig: JSON scalars, and a whole ``total_steps`` > 0 (reports size budgets by it)."""
+    for name, value in config.items():
+        _expect(
+            value is None or isinstance(value, (str, int, float, bool)),
+            f"config.{name}",
+            "a JSON scalar",
+            value,
+        )
+    if "total_steps" in config:
+        steps = config["total_steps"]
+        _expect(isinstance(steps, int) and not isinstance(steps, bool) and steps > 0,
+                "config.total_steps", "a whole number > 0", steps)  # fmt: skip
+
+
+def _check_curves(curves: list[Any]) -> None:
+    """Curve points: objects with a whole ``step``, every other value a finite number or null."""
+    for index, point in enumerate(curves):
+        _expect(isinstance(point, dict), f"curves[{index}]", "a JSON object", point)
+        step = point.get("step")
+        _expect(
+            isinstance(step, int) and not isinstance(step, bool),
+            f"curves[{index}].step",
+            "a whole number",
+            step,
+        )
+        for name, value in point.items():
+            _expect(
+                value is None or _number(value), f"curves[{index}].{name}", "a finite number or null", value
+            )
 
 
 def _expect(ok: bool, name: str, what: str, value: Any) -> None:
