@@ -95,12 +95,45 @@ def _as_array(obs: Any) -> np.ndarray:
         raise ObservationError(
             f"expected a numpy array or torch tensor of observations, got {type(obs).__name__}"
         )
-    if obs.dtype == object or obs.dtype.kind in "USV":
+    if obs.dtype == object or obs.dtype.kind in "USVMm":  # (M, m: datetime64 and timedelta64)
         raise ObservationError(f"expected a numeric array of observations, got dtype {obs.dtype}")
+    if obs.dtype.kind in "fc" and obs.dtype.itemsize > (8 if obs.dtype.kind == "f" else 16):
+        raise ObservationError(
+            f"expected observations of at most double precision, got dtype {obs.dtype} (numpy's "
+            "longdouble, which torch cannot hold): cast them with obs.astype(np.float64)"
+        )
     return obs
+
+
+def _check_tensor(obs: Tensor) -> Tensor:
+    """``obs`` detached, after refusing tensors that hold no plain dense numbers.
+
+    Nested, sparse, quantized and meta tensors each fail deep inside torch or numpy
+    otherwise, with an error that names neither the observation nor the fix.
+    """
+    if obs.is_nested:
+        raise ObservationError(
+            "expected a regular tensor of observations, got a nested tensor: stack its parts into one "
+            "tensor (or torch.nested.to_padded_tensor) first"
+        )
+    if obs.layout is not torch.strided:
+        raise ObservationError(
+            f"expected a dense tensor of observations, got a {obs.layout} tensor: call .to_dense() first"
+        )
+    if obs.is_quantized:
+        raise ObservationError(
+            f"expected a tensor of plain numbers, got a quantized {obs.dtype} tensor: .dequantize() it first"
+        )
+    if obs.is_meta:
+        raise ObservationError("expected a tensor that holds data, got one on the meta device (shapes only)")
+    return obs.detach()
 
 
 def _as_tensor(obs: Any) -> Tensor:
     if isinstance(obs, Tensor):
-        return obs.detach()
-    return torch.from_numpy(np.ascontiguousarray(_as_array(obs)))
+        return _check_tensor(obs)
+    array = np.ascontiguousarray(_as_array(obs))
+    try:
+        return torch.from_numpy(array)
+    except TypeError:  # a dtype torch has no counterpart of
+        raise ObservationError(f"expected a numeric array of observations, got dtype {array.dtype}") from None

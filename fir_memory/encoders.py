@@ -63,6 +63,10 @@ class VectorEncoder(Encoder):
             raise ObservationError(
                 f"expected vectors of shape (D,) or (B, D), got shape {tuple(tensor.shape)}"
             )
+        if tensor.shape[-1] == 0:
+            raise ObservationError(
+                f"expected vectors of at least one feature, got zero-width ones, shape {tuple(tensor.shape)}"
+            )
         single = tensor.ndim == 1
         if single:
             tensor = tensor.unsqueeze(0)

@@ -240,3 +240,63 @@ def test_4_a_path_that_is_not_a_path_is_a_library_error(path):
     for call in (lambda: PhobiaDataset.load(path), lambda: data.save(path), lambda: fir_memory.load(path)):
         with pytest.raises(ArgumentTypeError, match="expected a path"):
             call()
+
+
+# -- 4. observations that torch or numpy cannot take ------------------------------------------
+
+
+def _views(small_phobia):
+    return torch.as_tensor(small_phobia.obs[:2])
+
+
+TENSORS = {
+    "bfloat16": lambda t: t.to(torch.bfloat16),
+    "sparse": lambda t: t.to_sparse(),
+    "sparse_csr": lambda t: t.reshape(len(t), -1).to_sparse_csr(),
+    "meta": lambda t: torch.empty(t.shape, dtype=t.dtype, device="meta"),
+    "quantized": lambda t: torch.quantize_per_tensor(t.float(), 0.1, 0, torch.quint8),
+    "nested": lambda t: torch.nested.nested_tensor(list(t)),
+}
+
+
+@pytest.mark.filterwarnings("ignore::UserWarning")  # torch: nested, CSR and quantized tensors are betas
+@pytest.mark.parametrize("kind", TENSORS)
+def test_4_minigrid_fear_of_tensors_without_plain_integer_codes_is_an_observation_error(
+    knn, small_phobia, kind
+):
+    obs = TENSORS[kind](_views(small_phobia))
+    with pytest.raises(ObservationError, match="expected"):
+        knn.fear(obs)
+
+
+@pytest.mark.filterwarnings("ignore::UserWarning")
+@pytest.mark.parametrize("kind", [kind for kind in TENSORS if kind != "bfloat16"])
+def test_4_vector_fear_of_tensors_without_plain_dense_numbers_is_an_observation_error(vector_knn, kind):
+    obs = TENSORS[kind](torch.rand(2, 4))
+    with pytest.raises(ObservationError, match="expected a"):
+        vector_knn.fear(obs)
+
+
+def test_4_bfloat16_vectors_are_numbers_and_are_feared_as_float32(vector_knn):
+    vectors = torch.rand(3, 4).to(torch.bfloat16)
+    assert np.array_equal(vector_knn.fear(vectors), vector_knn.fear(vectors.float()))
+
+
+@pytest.mark.parametrize("dtype", ["datetime64[s]", "timedelta64[s]", np.longdouble])
+def test_4_arrays_of_dtypes_torch_cannot_hold_are_observation_errors(knn, vector_knn, dtype):
+    if np.dtype(dtype).kind == "f" and np.dtype(dtype).itemsize <= 8:
+        pytest.skip("longdouble is double precision here")
+    with pytest.raises(ObservationError, match=r"dtype (datetime64|timedelta64|float\d+)"):
+        vector_knn.fear(np.zeros((2, 4), dtype=dtype))
+    with pytest.raises(ObservationError, match=r"dtype (datetime64|timedelta64|float\d+)"):
+        knn.fear(np.zeros((2, 7, 7, 3), dtype=dtype))
+
+
+def test_4_zero_width_vectors_are_refused_in_fit_and_fear(vector_knn):
+    memory = fir_memory.create("knn", encoder="vector")
+    data = PhobiaDataset(np.zeros((4, 0), np.float32), np.array([0, 1, 0, 1]))
+    with pytest.raises(ObservationError, match="at least one feature.*shape \\(4, 0\\)"):
+        memory.fit(data)
+    with pytest.raises(ObservationError, match="at least one feature"):
+        vector_knn.fear(np.zeros((2, 0), np.float32))
+    assert vector_knn.fear(np.zeros((0, 4), np.float32)).shape == (0,)  # an empty batch is still fine

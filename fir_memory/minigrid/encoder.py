@@ -8,7 +8,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from fir_memory.encoder_base import Encoder, _as_array
+from fir_memory.encoder_base import Encoder, _as_array, _check_tensor
 from fir_memory.errors import ObservationError
 from fir_memory.minigrid import codes
 
@@ -86,7 +86,7 @@ class MiniGridEncoder(Encoder):
             raise ObservationError(
                 "got a dict observation; pass its 'image' entry (the fear wrappers do this for you)"
             )
-        array = obs.detach().cpu().numpy() if isinstance(obs, Tensor) else _as_array(obs)
+        array = _tensor_codes(obs) if isinstance(obs, Tensor) else _as_array(obs)
         shape = array.shape
         if array.ndim not in (3, 4) or shape[-3:] != (codes.VIEW_SIZE, codes.VIEW_SIZE, codes.CHANNELS):
             hint = ""
@@ -200,6 +200,19 @@ class MiniGridEncoder(Encoder):
     def cell_view(self, features: Tensor) -> Tensor:
         """Features reshaped to (B, 7, 7, block), indexed [x, y] like the image."""
         return features.view(features.shape[0], codes.VIEW_SIZE, codes.VIEW_SIZE, self.block)
+
+
+def _tensor_codes(obs: Tensor) -> np.ndarray:
+    """A tensor of codes as a numpy array, refusing what holds no integer codes (floats, bfloat16)."""
+    obs = _check_tensor(obs)
+    if obs.is_floating_point() or obs.is_complex() or obs.dtype == torch.bool:
+        raise ObservationError(f"expected integer object/colour/state codes (uint8), got dtype {obs.dtype}")
+    try:
+        return obs.cpu().numpy()
+    except TypeError:  # an integer dtype numpy has no counterpart of
+        raise ObservationError(
+            f"expected integer object/colour/state codes (uint8), got dtype {obs.dtype}"
+        ) from None
 
 
 def _valid_objects(array: np.ndarray) -> bool:
