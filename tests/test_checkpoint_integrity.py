@@ -273,3 +273,45 @@ def test_a_bad_key_is_refused(tmp_path, views, key, error):
     memory.save(tmp_path / "m.safetensors")
     with pytest.raises(error, match="key must be"):
         fir_memory.load(tmp_path / "m.safetensors", key=key)
+
+
+# -- nam --------------------------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def nam_bytes(tmp_path_factory, views):
+    memory = fir_memory.create("nam", episodes=2, calibration_episodes=1, write_probability=0.5)
+    memory.fit(views, seed=0)
+    memory.append(views.obs[:5], views.labels[:5])  # the class mass and read-out as appends leave them
+    path = tmp_path_factory.mktemp("nam") / "nam.safetensors"
+    memory.save(path)
+    return path.read_bytes(), memory.fear(views.obs)
+
+
+@pytest.fixture
+def nam_file(tmp_path, nam_bytes, views):
+    path = tmp_path / "nam.safetensors"
+    path.write_bytes(nam_bytes[0])
+    assert np.array_equal(fir_memory.load(path).fear(views.obs), nam_bytes[1])  # intact: it loads
+    return path
+
+
+@pytest.mark.parametrize("mass", [[-1e15, 3.0], [-1.0, 3.0], [3.0, -0.5], [1e15, 1e15 * 9]])
+def test_nam_class_mass_must_count_writes(nam_file, mass):
+    forge(nam_file, tensors={"class_mass": torch.tensor(mass)})
+    with pytest.raises(CheckpointError, match="'class_mass'"):
+        fir_memory.load(nam_file)
+
+
+def test_nam_readout_must_derive_from_the_memory(nam_file):
+    _, tensors = read(nam_file)
+    memory = tensors["memory"].clone()
+    memory[1] = -memory[1]  # the avoid row flipped: the read-out folded from the old one would lie
+    forge(nam_file, tensors={"memory": memory})
+    with pytest.raises(CheckpointError, match="'readout_weight' differs from the read-out"):
+        fir_memory.load(nam_file)
+    bias = read(nam_file)[1]["readout_bias"].clone()
+    bias[-1] += 3.0
+    forge(nam_file, tensors={"memory": tensors["memory"], "readout_bias": bias})
+    with pytest.raises(CheckpointError, match="'readout_bias' differs from the read-out"):
+        fir_memory.load(nam_file)

@@ -69,6 +69,7 @@ from fir_memory.backend import (
     AVOID,
     OTHER,
     TRAINING_LIMITS,
+    CheckpointError,
     EpisodicConfig,
     EpisodicMemory,
     Examples,
@@ -318,6 +319,35 @@ class NAMMemory(EpisodicMemory[NAMConfig]):
         if self._writes is None:
             self._writes = round(float(self.class_mass.sum()) / self.config.write_probability)
         return self._writes
+
+    def check_state(self, state: dict[str, Tensor]) -> None:
+        # class_mass is each class's writes times write_probability, so at least 0 and (the
+        # stored count comes from it) a count that fits an int64; readout_weight and readout_bias
+        # derive from the key, M, the scale and the class mass (prepare_readout), and are what
+        # score reads: they must be what those give.
+        mass = state["class_mass"].double()
+        writes = mass / self.config.write_probability
+        if bool((mass < 0).any()) or float(writes.max()) > 2.0**53:
+            raise CheckpointError(
+                f"tensor 'class_mass' holds {mass.tolist()}; expected each class's writes times "
+                f"write_probability {self.config.write_probability}: at least 0 and at most 2**53 writes"
+            )
+        rows = state["memory"].double()
+        if self.config.balance == "weight":
+            rows = rows * balance_weights(mass).unsqueeze(1)
+        direction = state["log_scale"].double().exp() * (rows[AVOID] - rows[OTHER])
+        weight = state["key.weight"].double().T
+        bias = state["key.bias"].double() if "key.bias" in state else weight.new_zeros(weight.shape[1])
+        for name, base in (("readout_weight", weight), ("readout_bias", bias)):
+            expected = torch.cat([base, (base @ direction).unsqueeze(-1)], dim=-1)
+            # float32 rounding of the products: relative to the terms' magnitudes
+            tolerance = torch.cat([base.abs(), (base.abs() @ direction.abs()).unsqueeze(-1)], dim=-1)
+            gap = (state[name].double() - expected).abs()
+            if not bool(torch.isfinite(expected).all()) or bool((gap > 1e-4 * tolerance + 1e-6).any()):
+                raise CheckpointError(
+                    f"tensor {name!r} differs from the read-out that the key, 'memory', 'log_scale' and "
+                    f"'class_mass' give (by up to {float(gap.max()):.3g}); expected it derived from them"
+                )
 
     def _load_from_state_dict(self, *args: Any, **kwargs: Any) -> None:
         self._writes = None  # the class mass is about to change in place
