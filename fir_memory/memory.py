@@ -45,6 +45,7 @@ from fir_memory.config import ConfigT, MemoryConfig
 from fir_memory.dataset import AVOID, OTHER, PhobiaDataset
 from fir_memory.encoders import Encoder, make_encoder
 from fir_memory.errors import (
+    ArgumentTypeError,
     BackendError,
     CheckpointTypeError,
     ConfigError,
@@ -56,6 +57,7 @@ from fir_memory.errors import (
     ObservationError,
 )
 from fir_memory.fear_cache import LARGEST_CACHED_BATCH, FearCache
+from fir_memory.settings import check_seed
 
 _EVAL_CHUNK = 4096
 """Observations scored per forward pass: larger batches are scored in chunks of this many."""
@@ -415,7 +417,8 @@ class FearMemory(nn.Module, ABC, Generic[ConfigT]):
         Raises:
             DataError: ``data`` is not a dataset of both classes, ``heldout`` is empty, or
                 both ``heldout`` and ``holdout`` were given.
-            InvalidArgumentError: ``threads`` is neither None nor a count >= 1.
+            InvalidArgumentError: ``threads`` is neither None nor a count >= 1, or ``seed`` is
+                neither None nor an integer in [0, 2**32) (a float is refused, not truncated).
         """
         if threads is not None and (isinstance(threads, bool) or not isinstance(threads, int) or threads < 1):
             raise InvalidArgumentError(f"threads must be a count >= 1 or None, got {threads!r}")
@@ -425,7 +428,7 @@ class FearMemory(nn.Module, ABC, Generic[ConfigT]):
     def __fit(
         self, data: PhobiaDataset, *, seed: int | None, heldout: PhobiaDataset | None, holdout: float
     ) -> FitReport:
-        seed = 0 if seed is None else int(seed)
+        seed = 0 if seed is None else check_seed(seed)
         _check_dataset(data, "data")
         if heldout is not None and holdout:
             raise DataError("fit takes a held-out set or a holdout share of data, not both")
@@ -483,8 +486,10 @@ class FearMemory(nn.Module, ABC, Generic[ConfigT]):
 
         Args:
             data: the examples to store.
-            seed: seeds whatever the write draws at random (e.g. an order of writes).
+            seed: seeds whatever the write draws at random (e.g. an order of writes): an
+                integer in [0, 2**32).
         """
+        seed = check_seed(seed)
         _check_dataset(data, "data", need_both=False)
         self.__dict__.pop("_growables", None)  # the contents are replaced: no spare capacity to keep
         with torch.random.fork_rng(devices=[]):
@@ -587,7 +592,12 @@ class FearMemory(nn.Module, ABC, Generic[ConfigT]):
 
         Raises:
             ObservationError: ``obs`` does not suit the encoder, or is not what ``batch`` says.
+            ArgumentTypeError: ``batch`` is not True, False or None.
         """
+        if batch is not None and batch is not True and batch is not False:
+            if not isinstance(batch, np.bool_):
+                raise ArgumentTypeError(f"fear(batch=...) takes True, False or None, got {batch!r}")
+            batch = bool(batch)
         cached = self.encoder.cache_keys(obs) if self.fear_cache.enabled and self.fitted else None
         # (A batch= that contradicts obs takes the long way below, which says so.)
         if cached is not None and 0 < len(cached[0]) <= LARGEST_CACHED_BATCH and cached[1] != batch:

@@ -23,7 +23,6 @@ from fir_memory.errors import (
     ArgumentTypeError,
     ConfigError,
     DataError,
-    FirMemoryError,
     InvalidArgumentError,
     ObservationError,
 )
@@ -300,3 +299,40 @@ def test_4_zero_width_vectors_are_refused_in_fit_and_fear(vector_knn):
     with pytest.raises(ObservationError, match="at least one feature"):
         vector_knn.fear(np.zeros((2, 0), np.float32))
     assert vector_knn.fear(np.zeros((0, 4), np.float32)).shape == (0,)  # an empty batch is still fine
+
+
+# -- 4. seeds and the batch flag -----------------------------------------------------------------
+
+
+@pytest.mark.parametrize("seed", [2**70, 2**32, 1.5, -1, True, "3"])
+def test_4_fit_and_write_refuse_seeds_that_are_not_integers_in_range(small_phobia, seed):
+    memory = fir_memory.create("knn")
+    with pytest.raises(InvalidArgumentError, match=r"seed must be an integer in \[0, 2\*\*32\)"):
+        memory.fit(small_phobia, seed=seed)
+    with pytest.raises(InvalidArgumentError, match="seed must be"):
+        memory.write(small_phobia, seed=seed)
+
+
+def test_4_seeds_in_range_numpy_ones_included_fit_as_before(small_phobia):
+    reports = [
+        fir_memory.create("knn").fit(small_phobia, seed=seed, holdout=0.25)
+        for seed in (2**32 - 1, np.int64(5), 5)
+    ]
+    assert reports[0].seed == 2**32 - 1
+    assert reports[1].seed == 5 and type(reports[1].seed) is int
+    assert reports[1].heldout_accuracy == reports[2].heldout_accuracy
+
+
+@pytest.mark.parametrize("flag", ["yes", 1, 0.0, "False"])
+def test_4_fear_refuses_a_batch_flag_that_is_not_a_bool(knn, small_phobia, flag):
+    with pytest.raises(ArgumentTypeError, match="batch=.*True, False or None"):
+        knn.fear(small_phobia.obs[:2], batch=flag)
+    with pytest.raises(ArgumentTypeError):
+        knn.fear(small_phobia.obs[0], batch=flag)
+
+
+def test_4_fear_takes_numpy_bools_for_the_batch_flag(knn, small_phobia):
+    assert knn.fear(small_phobia.obs[:2], batch=np.bool_(True)).shape == (2,)
+    assert isinstance(knn.fear(small_phobia.obs[0], batch=np.False_), float)
+    with pytest.raises(ObservationError, match="expects a batch"):
+        knn.fear(small_phobia.obs[0], batch=np.True_)
