@@ -315,3 +315,50 @@ def test_nam_readout_must_derive_from_the_memory(nam_file):
     forge(nam_file, tensors={"memory": tensors["memory"], "readout_bias": bias})
     with pytest.raises(CheckpointError, match="'readout_bias' differs from the read-out"):
         fir_memory.load(nam_file)
+
+
+# -- hopfield ----------------------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def hopfield_bytes(tmp_path_factory, views):
+    memory = fir_memory.create("hopfield", episodes=2)
+    memory.fit(views, seed=0)
+    memory.append(views.obs[:3], np.ones(3, dtype=np.int64))  # class terms refreshed by the save
+    path = tmp_path_factory.mktemp("hopfield") / "hopfield.safetensors"
+    memory.save(path)
+    return path.read_bytes(), memory.fear(views.obs)
+
+
+@pytest.fixture
+def hopfield_file(tmp_path, hopfield_bytes, views):
+    path = tmp_path / "hopfield.safetensors"
+    path.write_bytes(hopfield_bytes[0])
+    assert np.array_equal(fir_memory.load(path).fear(views.obs), hopfield_bytes[1])  # intact: it loads
+    return path
+
+
+def test_hopfield_class_terms_derive_from_the_labels(hopfield_file):
+    _, tensors = read(hopfield_file)
+    forge(hopfield_file, tensors={"bias": torch.zeros_like(tensors["bias"])})
+    with pytest.raises(CheckpointError, match="'bias' holds 0 for pattern 0; expected -log of its class"):
+        fir_memory.load(hopfield_file)
+    forge(hopfield_file, tensors={"bias": tensors["bias"]}, config={"balance": "none"})  # config edited
+    with pytest.raises(CheckpointError, match="'bias' holds .*; expected 0 \\(balance 'none'\\)"):
+        fir_memory.load(hopfield_file)
+
+
+def test_hopfield_keys_have_length_beta(hopfield_file):
+    _, tensors = read(hopfield_file)
+    keys = tensors["keys_t"].clone()
+    keys[:, 4] *= 3.0
+    forge(hopfield_file, tensors={"keys_t": keys})
+    with pytest.raises(CheckpointError, match="stored pattern 4 of 'keys_t' has length .*; expected beta"):
+        fir_memory.load(hopfield_file)
+
+
+@pytest.mark.parametrize("scale", [1e3, -1e3])
+def test_hopfield_beta_must_be_a_float32_number(hopfield_file, scale):
+    forge(hopfield_file, tensors={"log_beta_scale": torch.tensor(scale)})
+    with pytest.raises(CheckpointError, match="'log_beta_scale'"):
+        fir_memory.load(hopfield_file)

@@ -90,6 +90,7 @@ examples at once, up to float rounding of the projection.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any, ClassVar, Literal
 
@@ -98,6 +99,7 @@ from torch import Tensor, nn
 
 from fir_memory.backend import (
     TRAINING_LIMITS,
+    CheckpointError,
     EpisodicConfig,
     EpisodicMemory,
     Examples,
@@ -252,6 +254,38 @@ class HopfieldMemory(EpisodicMemory[HopfieldConfig]):
         # lazily (sync), once, before the next score reads it.
         append_rows(self, "bias", torch.zeros(len(examples), dtype=dtype, device=self.bias.device))
         self._bias_stale = self._bias_stale or self.config.balance != "none"
+
+    def check_state(self, state: dict[str, Tensor]) -> None:
+        # The class term derives from the labels (-log of each pattern's class size, or 0 with
+        # balance "none"); with normalize, every stored key is beta times a unit vector (or 0).
+        avoid = state["avoid"]
+        labels = avoid.to(torch.int64)
+        term = self.class_term(labels)
+        expected = torch.zeros_like(avoid) if term is None else term.to(avoid.dtype)
+        gap = (state["bias"].double() - expected.double()).abs()
+        if len(gap) and float(gap.max()) > 1e-5 * (1 + float(expected.abs().max())):
+            row = int(gap.argmax())
+            what = "0 (balance 'none')" if term is None else "-log of its class's size in 'avoid'"
+            raise CheckpointError(
+                f"tensor 'bias' holds {float(state['bias'][row]):.6g} for pattern {row}; expected {what}, "
+                f"{float(expected[row]):.6g}"
+            )
+        scale = float(state["log_beta_scale"])
+        beta = self.config.beta * math.exp(min(scale, 100.0))
+        if not 1e-30 < beta < 3.4e38:
+            raise CheckpointError(
+                f"tensor 'log_beta_scale' holds {scale:.6g}, so beta = {self.config.beta} * exp of it is "
+                f"{beta:.3g}; expected a positive float32 number, from 1e-30 to 3.4e38"
+            )
+        if self.config.normalize and state["keys_t"].numel():
+            norms = torch.linalg.vector_norm(state["keys_t"].double(), dim=0)
+            wrong = ((norms - beta).abs() > 1e-3 * beta) & (norms > 1e-6 * beta)
+            if bool(wrong.any()):
+                row = int(wrong.nonzero()[0, 0])
+                raise CheckpointError(
+                    f"stored pattern {row} of 'keys_t' has length {float(norms[row]):.6g}; expected beta, "
+                    f"{beta:.6g} (normalize is on: every key is beta times a unit vector)"
+                )
 
     def stored_count(self) -> int:
         return self._buffers["avoid"].shape[0]  # (nn.Module's attribute lookup costs more, at every score)
