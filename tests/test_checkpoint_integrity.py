@@ -362,3 +362,61 @@ def test_hopfield_beta_must_be_a_float32_number(hopfield_file, scale):
     forge(hopfield_file, tensors={"log_beta_scale": torch.tensor(scale)})
     with pytest.raises(CheckpointError, match="'log_beta_scale'"):
         fir_memory.load(hopfield_file)
+
+
+# -- ntm -----------------------------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def ntm_bytes(tmp_path_factory, views):
+    files = {}
+    for slots in (None, 4):
+        memory = fir_memory.create("ntm", episodes=2, slots=slots)
+        memory.fit(views, seed=0)
+        memory.append(views.obs[:3], views.labels[:3])
+        path = tmp_path_factory.mktemp("ntm") / "ntm.safetensors"
+        memory.save(path)
+        files[slots] = (path.read_bytes(), memory.fear(views.obs))
+    return files
+
+
+@pytest.fixture(params=[None, 4], ids=["one-slot-per-example", "4-slots"])
+def ntm_file(request, tmp_path, ntm_bytes, views):
+    raw, fear = ntm_bytes[request.param]
+    path = tmp_path / "ntm.safetensors"
+    path.write_bytes(raw)
+    assert np.array_equal(fir_memory.load(path).fear(views.obs), fear)  # intact: it loads
+    return path
+
+
+@pytest.mark.parametrize("value", [-0.5, 1e6])
+def test_ntm_usage_is_a_decayed_count(ntm_file, value):
+    usage = read(ntm_file)[1]["usage"].clone()
+    usage[0] = value
+    forge(ntm_file, tensors={"usage": usage})
+    with pytest.raises(CheckpointError, match="'usage' holds values .*expected decayed write counts"):
+        fir_memory.load(ntm_file)
+
+
+def test_ntm_readout_derives_from_the_written_slots(ntm_file):
+    _, tensors = read(ntm_file)
+    memory = tensors["memory"].clone()
+    memory[0] = -memory[0]
+    forge(ntm_file, tensors={"memory": memory})
+    with pytest.raises(CheckpointError, match="'slot_keys' differs from what the written slots"):
+        fir_memory.load(ntm_file)
+    labels = tensors["label_memory"].clone()
+    labels[0] = 1 - labels[0]
+    forge(ntm_file, tensors={"memory": tensors["memory"], "label_memory": labels})
+    with pytest.raises(CheckpointError, match="'slot_readout' differs from what the written slots"):
+        fir_memory.load(ntm_file)
+
+
+def test_ntm_with_one_slot_per_example_writes_every_slot(ntm_bytes, tmp_path):
+    path = tmp_path / "ntm.safetensors"
+    path.write_bytes(ntm_bytes[None][0])
+    written = read(path)[1]["written"].clone()
+    written[-1] = False
+    forge(path, tensors={"written": written})
+    with pytest.raises(CheckpointError, match="'written' marks 1 of \\d+ slots unwritten"):
+        fir_memory.load(path)

@@ -46,6 +46,7 @@ from torch import Tensor, nn
 
 from fir_memory.backend import (
     TRAINING_LIMITS,
+    CheckpointError,
     EpisodicConfig,
     EpisodicMemory,
     Examples,
@@ -292,6 +293,45 @@ class NTMMemory(EpisodicMemory[NTMConfig]):
         append_rows(self, "slot_keys", keys)
         append_rows(self, "slot_readout", readout)
         self._usage_stale = True
+
+    def check_state(self, state: dict[str, Tensor]) -> None:
+        # Usage decays from the writes' 1s: at least 0, at most 1 / (1 - usage_decay). With one
+        # slot per example every slot is written. slot_keys and slot_readout, what score reads,
+        # derive from the written slots and the fear head's read weights (prepare_readout).
+        usage, written = state["usage"], state["written"]
+        most = 1.0 / (1.0 - self.config.usage_decay)
+        if len(usage) and (float(usage.min()) < 0 or float(usage.max()) > most * (1 + 1e-5)):
+            raise CheckpointError(
+                f"tensor 'usage' holds values from {float(usage.min()):.6g} to {float(usage.max()):.6g}; "
+                f"expected decayed write counts, from 0 to 1 / (1 - usage_decay) = {most:.6g}"
+            )
+        if self.config.slots is None and not bool(written.all()):
+            raise CheckpointError(
+                f"tensor 'written' marks {int((~written).sum())} of {len(written)} slots unwritten; "
+                "expected every slot written (slots=None: one slot per stored example)"
+            )
+        values = torch.cat([state["memory"][written], state["label_memory"][written].unsqueeze(1)], dim=1)
+        values = values.double()
+        keys = self.config.max_strength * addressing.normalise_rows(values[:, :-1])
+        read_weight = state["head_read.weight"].double()
+        readout = torch.cat([values @ read_weight.T, 2.0 * values[:, -1:] - 1.0], dim=1)
+        bounds = torch.cat([values.abs() @ read_weight.abs().T, torch.ones_like(values[:, -1:])], dim=1)
+        for name, expected, scale in (
+            ("slot_keys", keys, torch.full_like(keys, self.config.max_strength)),
+            ("slot_readout", readout, bounds),
+        ):
+            saved = state[name]
+            if saved.shape != expected.shape:
+                raise CheckpointError(
+                    f"tensor {name!r} has shape {tuple(saved.shape)}; expected {tuple(expected.shape)}: "
+                    f"one row per written slot ({len(values)})"
+                )
+            gap = (saved.double() - expected).abs()
+            if bool((gap > 1e-4 * scale + 1e-6).any()):
+                raise CheckpointError(
+                    f"tensor {name!r} differs from what the written slots and 'head_read.weight' give "
+                    f"(by up to {float(gap.max()):.3g}); expected it derived from them"
+                )
 
     def stored_count(self) -> int:
         return self._buffers["slot_keys"].shape[0]  # one row per written slot (every score asks)
