@@ -12,7 +12,10 @@ docstring under each field. Constructing it checks, in this order:
 2. the upper bounds of :attr:`Settings.size_limits`;
 3. :meth:`Settings.validate`, where a class checks ranges and relations with
    :func:`require`, once per rule (a rule that several classes share is one
-   function they all call).
+   function they all call); a float that must be positive is checked with
+   :func:`require_positive`, which takes float32's view of it (``1e-45`` is 0 there).
+
+:func:`check_seed` is the one rule for seeds: integers in [0, 2**32).
 
 Any bad value raises :class:`~fir_memory.errors.ConfigError` that names the field
 (``error.field``). Frozen dataclasses work as well as mutable ones.
