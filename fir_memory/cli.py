@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import sys
 from collections.abc import Sequence
 
@@ -67,6 +68,56 @@ def _writable_file(path: str, what: str) -> None:
         raise FirMemoryError(f"{what} {path!r}: the folder {folder!r} cannot be written")
 
 
+_WHOLE = re.compile(r"^\s*[+-]?[0-9]+\s*$")
+SEED_LIMIT = 2**32
+"""Seeds are whole numbers in [0, 2**32): numpy's and gymnasium's range."""
+
+
+def seed_argument(text: str) -> int:
+    """An argparse type: a seed, a whole number in [0, 2**32)."""
+    seed = int(text) if _WHOLE.match(text) else None
+    if seed is None or not 0 <= seed < SEED_LIMIT:
+        raise argparse.ArgumentTypeError(f"a seed is a whole number in [0, 2**32), got {text!r}")
+    return seed
+
+
+def minigrid_env(env_id: str, option: str = "environment") -> str:
+    """Check that ``env_id`` names a registered MiniGrid environment, before any work is done.
+
+    Args:
+        env_id: the id given.
+        option: how the command line calls it, for the message.
+
+    Returns:
+        The id.
+
+    Raises:
+        DataError: it is not registered with gymnasium, or is not a MiniGrid environment.
+    """
+    import gymnasium as gym
+    import minigrid  # noqa: F401  (registers the MiniGrid environments)
+
+    expected = "expected a MiniGrid environment id such as MiniGrid-LavaGapS7-v0"
+    if not isinstance(env_id, str) or not env_id.strip():
+        raise DataError(f"{option} is empty; {expected}")
+    try:
+        spec = gym.spec(env_id)
+    except gym.error.Error as error:
+        raise DataError(
+            f"{option} {env_id!r} is not a registered environment ({error}); {expected}"
+        ) from None
+    entry = spec.entry_point
+    module = entry if isinstance(entry, str) else getattr(entry, "__module__", "")
+    if not str(module).startswith("minigrid"):
+        raise DataError(f"{option} {env_id!r} is not a MiniGrid environment (it is {module}); {expected}")
+    return env_id
+
+
+def _observations(n: int, option: str = "--n") -> None:
+    if n < 2:
+        raise DataError(f"{option} takes at least 2 observations (one of each class), got {n}")
+
+
 def _sizes(text: str) -> tuple[int, ...]:
     try:
         return tuple(int(size) for size in text.split(","))
@@ -121,6 +172,10 @@ def _cmd_fit(args: argparse.Namespace) -> int:
 
 
 def _cmd_score(args: argparse.Namespace) -> int:
+    if not 0.0 <= args.threshold <= 1.0:  # NaN fails this too
+        raise DataError(f"--threshold takes a fear level in [0, 1], got {args.threshold}")
+    _observations(args.n)
+    minigrid_env(args.env, "the environment")
     memory = load(args.checkpoint)
     data = labelled(args.env, args.n, seed=args.seed, hazards=tuple(args.hazards.split(",")))
     fear = memory.fear_of(data.obs)
@@ -143,7 +198,13 @@ def _cmd_compare(args: argparse.Namespace) -> int:
         if args.backends
         else [parse_spec(n) for n in sorted({i.name for i in list_backends()})]
     )
-    envs = args.envs.split(",") if args.envs else list(TRANSFER_ENVS)
+    envs = [env.strip() for env in args.envs.split(",") if env.strip()] if args.envs is not None else []
+    if args.envs is not None and not envs:
+        raise DataError(
+            f"--envs names no environment, got {args.envs!r}; expected comma-separated MiniGrid ids"
+        )
+    envs = [minigrid_env(env, "--envs entry") for env in envs] or list(TRANSFER_ENVS)
+    _observations(args.n)
     train, heldout = collect_with_heldout(args.shots, heldout_per_class=args.heldout_shots, seed=args.seed)
     transfer = {env: labelled(env, args.n, seed=args.seed) for env in envs}
     headers = ["backend", "Empty acc", "Empty bal"] + [_short(env) for env in envs] + ["fit s"]
@@ -197,7 +258,7 @@ def build_parser() -> argparse.ArgumentParser:
     collecting.add_argument(
         "--sizes", default="5,6,8", help="comma-separated Empty room sizes (default 5,6,8)"
     )
-    collecting.add_argument("--seed", type=int, default=0, help="data seed (default 0)")
+    collecting.add_argument("--seed", type=seed_argument, default=0, help="data seed (default 0)")
     collecting.set_defaults(run=_cmd_collect)
 
     fitting = commands.add_parser(
@@ -208,10 +269,12 @@ def build_parser() -> argparse.ArgumentParser:
     fitting.add_argument("backend", help="backend spec, e.g. knn or 'knn[k=3,focus_sigma=1.0]'")
     fitting.add_argument("data", help="phobia dataset (.npz from 'collect')")
     fitting.add_argument("-o", "--output", required=True, help="checkpoint to write (.safetensors)")
-    fitting.add_argument("--seed", type=int, default=0, help="fit seed (default 0)")
+    fitting.add_argument("--seed", type=seed_argument, default=0, help="fit seed (default 0)")
     held = fitting.add_mutually_exclusive_group()
     held.add_argument("--heldout", help="held-out phobia dataset (.npz); default: none, fit on all the data")
-    held.add_argument("--heldout-seed", type=int, help="collect a fresh held-out set with this seed instead")
+    held.add_argument(
+        "--heldout-seed", type=seed_argument, help="collect a fresh held-out set with this seed instead"
+    )
     held.add_argument(
         "--holdout", type=float, default=0.0, help="hold out this share of each class of the data instead"
     )
@@ -231,7 +294,7 @@ def build_parser() -> argparse.ArgumentParser:
     scoring.add_argument(
         "--n", type=int, default=1000, help="labelled observations, half of each class (default 1000)"
     )
-    scoring.add_argument("--seed", type=int, default=0, help="seed of the observations (default 0)")
+    scoring.add_argument("--seed", type=seed_argument, default=0, help="seed of the observations (default 0)")
     scoring.add_argument(
         "--hazards",
         default="lava,ball",
@@ -261,7 +324,7 @@ def build_parser() -> argparse.ArgumentParser:
     comparing.add_argument(
         "--n", type=int, default=1000, help="labelled observations per environment (default 1000)"
     )
-    comparing.add_argument("--seed", type=int, default=0, help="seed of data and fits (default 0)")
+    comparing.add_argument("--seed", type=seed_argument, default=0, help="seed of data and fits (default 0)")
     comparing.set_defaults(run=_cmd_compare)
     return parser
 
