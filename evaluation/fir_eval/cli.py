@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import re
 import sys
 import warnings
 from collections.abc import Sequence
@@ -19,9 +20,29 @@ from fir_memory.errors import ConfigError, FirMemoryError
 from fir_memory.specs import parse_value, split_outside_brackets
 
 if TYPE_CHECKING:
+    from fir_eval.config import EvalConfig
     from fir_eval.grid import Condition
 
 DEFAULT_STORE = os.path.join("results", "fir-eval.sqlite")
+
+MAX_STEPS = 10**9
+"""The most PPO steps a cell may ask for (years of one CPU): more is a typo, refused before any cell runs."""
+MAX_WORKERS = 1024
+"""The most parallel cells ``--workers`` takes."""
+MAX_SEEDS = 10_000
+"""The most seeds ``--seeds`` takes (a grid is built in memory before it runs)."""
+
+
+SEED_LIMIT = 2**32
+"""Seeds are whole numbers in [0, 2**32), as in ``fir-memory``."""
+
+
+def seed_argument(text: str) -> int:
+    """An argparse type: a seed, a whole number in [0, 2**32) (``fir-memory``'s rule, without its imports)."""
+    seed = int(text) if re.match(r"^\s*[+-]?[0-9]+\s*$", text) else None
+    if seed is None or not 0 <= seed < SEED_LIMIT:
+        raise argparse.ArgumentTypeError(f"a seed is a whole number in [0, 2**32), got {text!r}")
+    return seed
 
 
 def _default_workers() -> int:
@@ -45,14 +66,11 @@ def _seed_list(text: str) -> list[int]:
     """``"0,1,1,2"`` -> [0, 1, 2]: seeds in the order given, each once."""
     seeds: list[int] = []
     for piece in text.split(","):
-        try:
-            seed = int(piece.strip())
-        except ValueError:
-            raise ConfigError(
-                f"--seed-list takes comma-separated integers, e.g. 0,1,2; got {text!r}"
-            ) from None
-        if seed < 0:
-            raise ConfigError(f"--seed-list takes seeds >= 0, got {seed}")
+        if not re.match(r"^\s*[+-]?[0-9]+\s*$", piece):
+            raise ConfigError(f"--seed-list takes comma-separated integers, e.g. 0,1,2; got {text!r}")
+        seed = int(piece)
+        if not 0 <= seed < SEED_LIMIT:
+            raise ConfigError(f"--seed-list takes seeds in [0, 2**32), got {seed}")
         if seed in seeds:
             print(f"fir-eval: seed {seed} is given twice in --seed-list; it runs once", file=sys.stderr)
         else:
@@ -67,6 +85,23 @@ def _report_corrupt(store: ResultStore) -> None:
             "(delete that row from the cells table to run its cell again)",
             file=sys.stderr,
         )
+
+
+def _check_steps(config: EvalConfig) -> None:
+    """Refuse a budget beyond :data:`MAX_STEPS` (``--steps`` or ``--set total_steps``/``env_steps``)."""
+    budgets = {"total_steps (--steps)": config.total_steps}
+    budgets.update((f"env_steps {name}", steps) for name, steps in config.budgets().items())
+    for name, steps in budgets.items():
+        if steps > MAX_STEPS:
+            raise ConfigError(f"{name} asks for {steps} PPO steps per cell; at most {MAX_STEPS} are allowed")
+
+
+def _check_envs(envs: Sequence[str]) -> None:
+    """Every ``--envs`` entry is a registered MiniGrid environment, before any cell runs."""
+    from fir_memory.cli import minigrid_env
+
+    for env in envs:
+        minigrid_env(env.strip(), "--envs entry")
 
 
 def _names_oracle(backends: str | None) -> bool:
@@ -133,10 +168,16 @@ def _cmd_run(args: argparse.Namespace) -> int:
     config = preset.config.replace(**_overrides(args.set))
     if args.steps is not None:
         config = config.replace(total_steps=args.steps)
-    if args.seeds is not None and args.seeds < 1:
-        raise ConfigError(f"--seeds takes a number of seeds >= 1, got {args.seeds}")
+    if args.seeds is not None and not 1 <= args.seeds <= MAX_SEEDS:
+        raise ConfigError(f"--seeds takes a number of seeds in [1, {MAX_SEEDS}], got {args.seeds}")
+    if not 1 <= args.workers <= MAX_WORKERS:
+        raise ConfigError(
+            f"--workers takes a number of parallel cells in [1, {MAX_WORKERS}], got {args.workers}"
+        )
+    _check_steps(config)
     seeds = _seed_list(args.seed_list) if args.seed_list else list(range(args.seeds or preset.seeds))
     envs = args.envs.split(",") if args.envs else list(preset.envs)
+    _check_envs(envs)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         conditions = preset_conditions(preset, args.backends)
@@ -226,9 +267,11 @@ def _cmd_plot(args: argparse.Namespace) -> int:
 def _cmd_field(args: argparse.Namespace) -> int:
     from fir_eval.field import draw_field, fear_field
     from fir_memory import create, load
+    from fir_memory.cli import minigrid_env
     from fir_memory.minigrid.collection import collect_with_heldout
     from fir_memory.specs import parse_spec
 
+    minigrid_env(args.env, "--env")
     if args.checkpoint:
         memory = load(args.checkpoint)
         label = f"{memory.name} ({os.path.basename(args.checkpoint)})"
@@ -240,7 +283,8 @@ def _cmd_field(args: argparse.Namespace) -> int:
         accuracy = report.heldout_accuracy
         label = f"{spec.label}, fitted on {args.shots} shots/class (held-out accuracy {accuracy:.2f})"
     field = fear_field(memory, args.env, seed=args.env_seed)
-    out = args.out or f"field-{memory.name}-{args.env.removeprefix('MiniGrid-').removesuffix('-v0')}.png"
+    name = f"field-{memory.name}-{args.env.removeprefix('MiniGrid-').removesuffix('-v0')}.png"
+    out = os.path.join(args.out, name) if args.out and os.path.isdir(args.out) else args.out or name
     draw_field(field, out, title=f"{label}\non {args.env}, seed {args.env_seed}")
     print(out)
     return 0
@@ -310,10 +354,17 @@ def build_parser() -> argparse.ArgumentParser:
     source.add_argument("--backend", help="backend spec, fitted on fresh phobia data")
     source.add_argument("--checkpoint", help="a saved memory instead")
     field.add_argument("--env", required=True, help="MiniGrid environment id")
-    field.add_argument("--seed", type=int, default=0, help="seed of the phobia data and fit (default 0)")
+    field.add_argument(
+        "--seed", type=seed_argument, default=0, help="seed of the phobia data and fit (default 0)"
+    )
     field.add_argument("--shots", type=int, default=64, help="phobia examples per class (default 64)")
-    field.add_argument("--env-seed", type=int, default=0, help="seed of the grid layout (default 0)")
-    field.add_argument("--out", help="PNG path (default field-BACKEND-ENV.png)")
+    field.add_argument(
+        "--env-seed", type=seed_argument, default=0, help="seed of the grid layout (default 0)"
+    )
+    field.add_argument(
+        "--out",
+        help="PNG path, or an existing folder to write field-BACKEND-ENV.png into (default: that name here)",
+    )
     field.set_defaults(run=_cmd_field)
 
     listing = commands.add_parser(

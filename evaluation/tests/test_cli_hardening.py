@@ -104,3 +104,74 @@ def test_strings_in_curves_skip_the_row_by_name(store_copy, tmp_path, edit, reas
     assert code == 0, err
     assert f"key {key}: ValueError: {reason}" in err
     assert (tmp_path / "p" / "learning_curves.png").exists()
+
+
+# -- item 4: fir-eval run and field refuse bad arguments up front -----------------------------------
+
+
+@pytest.fixture
+def no_training(monkeypatch):
+    """Any cell that would run fails the test: each refusal below comes before the grid."""
+    import fir_eval.executors as executors
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("a cell ran")
+
+    monkeypatch.setattr(executors, "run_grid", refuse)
+
+
+@pytest.mark.parametrize(
+    "argv, said",
+    [
+        (["--workers=0"], "--workers takes a number of parallel cells in [1, 1024], got 0"),
+        (["--workers=-1"], "--workers takes a number of parallel cells in [1, 1024], got -1"),
+        (["--steps", "100000000000000"], "asks for 100000000000000 PPO steps per cell; at most 1000000000"),
+        (["--set", "env_steps=LavaGapS7=2000000000"], "env_steps LavaGapS7 asks for 2000000000 PPO steps"),
+        (["--seed-list", "0,4294967296"], "--seed-list takes seeds in [0, 2**32), got 4294967296"),
+        (["--seed-list", "1_0"], "--seed-list takes comma-separated integers"),
+        (["--seeds", "100000"], "--seeds takes a number of seeds in [1, 10000], got 100000"),
+        (["--envs", "NotAnEnv-v0"], "'NotAnEnv-v0' is not a registered environment"),
+        (["--envs", "MiniGrid-LavaGapS7-v0,CartPole-v1"], "'CartPole-v1' is not a MiniGrid environment"),
+    ],
+)
+def test_run_refuses_bad_arguments_before_any_cell(tmp_path, no_training, argv, said, capsys):
+    store = tmp_path / "r.sqlite"
+    code, _, err = run_cli(
+        ["run", "--backends", "knn", "--no-progress", "--store", str(store), *argv], capsys
+    )
+    assert code == 2
+    assert said in one_error(err, "run")
+    assert not store.exists()
+
+
+@pytest.mark.parametrize(
+    "argv, said",
+    [
+        (["--env", "NotAnEnv-v0"], "--env 'NotAnEnv-v0' is not a registered environment"),
+        (["--env", "CartPole-v1"], "--env 'CartPole-v1' is not a MiniGrid environment"),
+        (
+            ["--env", "MiniGrid-LavaGapS7-v0", "--env-seed=-1"],
+            "a seed is a whole number in [0, 2**32), got '-1'",
+        ),
+        (["--env", "MiniGrid-LavaGapS7-v0", "--seed", "99999999999999999999999"], "a seed is a whole number"),
+    ],
+)
+def test_field_refuses_bad_environments_and_seeds(tmp_path, argv, said, capsys):
+    try:
+        code, _, err = run_cli(["field", "--backend", "knn", "--out", str(tmp_path / "f.png"), *argv], capsys)
+    except SystemExit as stopped:  # argparse's refusals
+        code, err = stopped.code, capsys.readouterr().err
+    assert code == 2
+    assert said in one_error(err, "field")
+    assert not (tmp_path / "f.png").exists()
+
+
+def test_field_out_an_existing_folder_writes_into_it(tmp_path, capsys):
+    folder = tmp_path / "figures"
+    folder.mkdir()
+    code, out, _ = run_cli(["field", "--backend", "oracle", "--env", "MiniGrid-LavaGapS5-v0", "--shots", "8",
+                            "--out", str(folder)], capsys)  # fmt: skip
+    assert code == 0
+    written = folder / "field-oracle-LavaGapS5.png"
+    assert out.strip() == str(written) and written.stat().st_size > 1000
+    assert not (tmp_path / "figures.png").exists()
