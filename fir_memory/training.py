@@ -146,6 +146,7 @@ def train_episodes(
     config: EpisodicConfig,
     *,
     name: str | None = None,
+    rate_field: str = "learning_rate",
 ) -> TrainingResult:
     """Train ``parameters`` so that ``forward`` classifies queries from a written support set.
 
@@ -157,6 +158,8 @@ def train_episodes(
         config: loop settings.
         name: the backend's name, for the error of a fit that diverges (None: the name of the
             memory whose method ``forward`` is, if it is one).
+        rate_field: the config field that set ``config.learning_rate``, for that error (a
+            second phase trained at another rate names its own field).
 
     Returns:
         A :class:`TrainingResult`.
@@ -165,7 +168,7 @@ def train_episodes(
         DataError: ``config.target_accuracy`` is set but there are no held-out examples.
         ConfigError: training diverged: the fear, the loss or a parameter became NaN or infinite
             (checked every episode, the parameters at every evaluation); ``error.field`` is
-            ``"learning_rate"``, and the message suggests a smaller one.
+            ``rate_field``, and the message suggests a smaller rate.
     """
     if config.target_accuracy is not None and len(heldout) == 0:
         raise DataError(
@@ -183,7 +186,7 @@ def train_episodes(
         support, query = sample_episode(train.labels, config.query_per_class, config.support_per_class)
         fear = forward(train.features[support], train.labels[support], train.features[query])
         if not bool(torch.isfinite(fear).all()):
-            raise _diverged(forward, name, config, episode, "its fear became NaN or infinite")
+            raise _diverged(forward, (name, rate_field), config, episode, "its fear became NaN or infinite")
         loss = fear_loss(fear, train.labels[query])
         optimiser.zero_grad()
         loss.backward()
@@ -192,12 +195,14 @@ def train_episodes(
         optimiser.step()
         losses.append(float(loss.detach()))
         if not math.isfinite(losses[-1]):
-            raise _diverged(forward, name, config, episode, f"its loss became {losses[-1]}")
+            raise _diverged(forward, (name, rate_field), config, episode, f"its loss became {losses[-1]}")
         hits.append(float(((fear.detach() >= 0.5) == (train.labels[query] == 1)).float().mean()))
         result.episodes_run = episode
         if episode % config.eval_every == 0 or episode == config.episodes:
             if not all(bool(torch.isfinite(p).all()) for p in params):
-                raise _diverged(forward, name, config, episode, "its parameters became NaN or infinite")
+                raise _diverged(
+                    forward, (name, rate_field), config, episode, "its parameters became NaN or infinite"
+                )
             accuracy = _heldout_accuracy(forward, train, heldout)
             result.heldout_accuracy = accuracy
             entry = {"episode": float(episode), "loss": sum(losses) / len(losses)}
@@ -217,17 +222,18 @@ def train_episodes(
 
 
 def _diverged(
-    forward: EpisodeForward, name: str | None, config: EpisodicConfig, episode: int, what: str
+    forward: EpisodeForward, names: tuple[str | None, str], config: EpisodicConfig, episode: int, what: str
 ) -> ConfigError:
-    """The error of a fit whose training diverged at ``episode``."""
+    """The error of a fit whose training diverged at ``episode`` (``names``: the backend's and the rate's)."""
+    name, field = names
     if name is None:
         name = getattr(getattr(forward, "__self__", None), "name", None)
     who = f"the {name} memory" if name else "the memory"
     rate = config.learning_rate
     return ConfigError(
         f"training {who} diverged at episode {episode} of {config.episodes}: {what}. "
-        f"Its learning_rate {rate:g} is too large for these examples; try a smaller one (e.g. {rate / 10:g})",
-        field="learning_rate",
+        f"Its {field} {rate:g} is too large for these examples; try a smaller one (e.g. {rate / 10:g})",
+        field=field,
     )
 
 

@@ -11,6 +11,7 @@ import os
 import struct
 import threading
 import time
+import types
 import zipfile
 
 import numpy as np
@@ -120,6 +121,23 @@ def test_4_a_real_backend_names_itself_when_its_training_diverges(small_phobia, 
     monkeypatch.setattr(memory, "episode", lambda *args: episode(*args) * math.nan)
     with pytest.raises(ConfigError, match="the hopfield memory diverged at episode 1"):
         memory.fit(small_phobia)
+
+
+def test_4_a_diverging_second_phase_names_its_own_learning_rate(small_phobia, monkeypatch):
+    memory = fir_memory.create("nam", episodes=2, calibration_episodes=3)
+    episode = memory.episode
+
+    def calibrating_to_nan(self, *args):  # NaN only once the keys are frozen for the calibration
+        fear = episode(*args)
+        frozen = not any(p.requires_grad for p in self.key.parameters())
+        return fear * math.nan if frozen else fear
+
+    monkeypatch.setattr(memory, "episode", types.MethodType(calibrating_to_nan, memory))
+    with pytest.raises(
+        ConfigError, match="nam memory diverged.*Its calibration_learning_rate 0.05"
+    ) as caught:
+        memory.fit(small_phobia)
+    assert caught.value.field == "calibration_learning_rate"
 
 
 # -- 3. bounded settings -----------------------------------------------------------------------

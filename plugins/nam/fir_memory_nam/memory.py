@@ -277,7 +277,14 @@ class NAMMemory(EpisodicMemory[NAMConfig]):
             for parameter in frozen:
                 parameter.requires_grad_(False)
             try:
-                run = train_episodes(self.episode, [self.log_scale], train, validation, calibration)
+                run = train_episodes(
+                    self.episode,
+                    [self.log_scale],
+                    train,
+                    validation,
+                    calibration,
+                    rate_field="calibration_learning_rate",
+                )
             finally:
                 for parameter in frozen:
                     parameter.requires_grad_(True)
