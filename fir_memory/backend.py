@@ -4,11 +4,14 @@ A backend subclasses :class:`FearMemory` (or :class:`EpisodicMemory`, for one
 trained few-shot) with a config dataclass deriving from :class:`MemoryConfig`
 (or :class:`EpisodicConfig`), validates its fields with :func:`require`, and
 fills in a few methods (``build``, ``write_features``, ``score``; a learned one
-``episode``). This module and :mod:`fir_memory` itself are the stable surface
-for backends: what they export keeps its name and meaning within a major
-:data:`BACKEND_API_VERSION`, whatever moves inside the core. The built-in
-plugins import nothing else. :func:`fir_memory.testing.check_backend` checks
-that a backend keeps the contract.
+``episode``; optionally ``check_state``, which :func:`fir_memory.load` calls with
+a checkpoint's tensors before loading them, to refuse contents that its
+mathematics does not allow, with :class:`CheckpointError`). This module and
+:mod:`fir_memory` itself are the stable surface for backends: what they export
+keeps its name and meaning within a major :data:`BACKEND_API_VERSION`, whatever
+moves inside the core. The built-in plugins import nothing else.
+:func:`fir_memory.testing.check_backend` checks that a backend keeps the
+contract.
 
 Example::
 
