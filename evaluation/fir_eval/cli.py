@@ -212,6 +212,12 @@ def _cmd_run(args: argparse.Namespace) -> int:
             f"failed {len(summary.failed)}",
             file=sys.stderr,
         )
+        if summary.recovered:
+            print(
+                f"fir-eval: stored {len(summary.recovered)} cells whose results an earlier run kept beside "
+                f"the store when the disk was full: {', '.join(summary.recovered)}",
+                file=sys.stderr,
+            )
         if summary.elsewhere:
             print(
                 f"fir-eval: {len(summary.elsewhere)} cells were run by another process on this store "

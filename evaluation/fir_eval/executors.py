@@ -19,6 +19,7 @@ import ctypes
 import multiprocessing
 import os
 import signal
+import sqlite3
 import sys
 import threading
 import time
@@ -34,7 +35,7 @@ from tqdm.auto import tqdm
 
 from fir_eval.cell import CellResult, run_cell
 from fir_eval.grid import Cell
-from fir_eval.store import ResultStore, StoreError
+from fir_eval.store import ResultStore, StoreError, StoreFullError, is_full
 from fir_memory.workers import use_one_thread
 
 Outcome = tuple[CellResult | None, str | None]
@@ -42,6 +43,9 @@ Outcome = tuple[CellResult | None, str | None]
 OnFinish = Callable[[Cell, Outcome], None]
 Task = Callable[[Cell], Outcome]
 """What a worker runs for each cell (a module-level function, so that it pickles)."""
+
+FULL_RETRY_SECONDS = 5.0
+"""How long the driver waits before it tries once more to store a cell on a full disk."""
 
 _PR_SET_PDEATHSIG = 1
 _PARENT_POLL_SECONDS = 1.0
@@ -241,6 +245,8 @@ class RunSummary:
     """Labels of cells another run on the same store ran or was running (claimed), so this one did not."""
     duplicates: int = 0
     """Cells of the grid given more than once (the same key), run once."""
+    recovered: list[str] = field(default_factory=list)
+    """Labels of cells whose result an earlier run kept beside the store (a full disk), stored now."""
 
 
 def run_grid(
@@ -286,6 +292,7 @@ def run_grid(
         run_id=uuid.uuid4().hex,
         duplicates=len(cells) - len(unique),
     )
+    todo = _store_unsaved(todo, store, summary)
     if executor == "ray":
         runner: SerialExecutor | ProcessExecutor | RayExecutor = RayExecutor(ray_address, workers, task)
     elif executor == "local":
@@ -318,18 +325,22 @@ def run_grid(
         if result is None:
             summary.failed.append((cell.label, error or "unknown error"))
             bar.write(f"cell {cell.label} failed:\n{error}")
-            store.release(cell.key, summary.run_id)
+            _release(store, cell.key, summary.run_id)
         else:
             try:
-                store.put(cell, result, run_id=summary.run_id)
+                _put(store, cell, result, summary.run_id)
                 summary.ran += 1
+            except (StoreFullError, OSError, sqlite3.OperationalError) as refused:
+                if not is_full(refused):
+                    raise
+                raise _full_disk(store, cell, result, refused, summary) from refused
             except StoreError as refused:
                 if cell.key in store.done_keys():  # another run stored it first: keep its row
                     summary.elsewhere.append(cell.label)
                 else:
                     summary.failed.append((cell.label, str(refused)))
                     bar.write(f"cell {cell.label} failed: {refused}")
-                store.release(cell.key, summary.run_id)
+                _release(store, cell.key, summary.run_id)
         bar.update(1)
         bar.set_postfix_str(f"finished {cell.label}")
 
@@ -339,6 +350,62 @@ def run_grid(
                 runner.run(source(), on_start, on_finish)
     finally:
         bar.close()
-        store.release_all(summary.run_id)
+        _release(store, None, summary.run_id)
     summary.elsewhere.extend(cell.label for cell in passed)
     return summary
+
+
+def _put(store: ResultStore, cell: Cell, result: CellResult, run_id: str) -> None:
+    """Store a cell; on a full disk wait :data:`FULL_RETRY_SECONDS` and try once more."""
+    try:
+        store.put(cell, result, run_id=run_id)
+    except (StoreFullError, OSError, sqlite3.OperationalError) as error:
+        if not is_full(error):
+            raise
+        time.sleep(FULL_RETRY_SECONDS)
+        store.put(cell, result, run_id=run_id)
+
+
+def _full_disk(
+    store: ResultStore, cell: Cell, result: CellResult, error: BaseException, summary: RunSummary
+) -> StoreFullError:
+    """The one error a run ends with on a full disk, once the trained result is kept beside the store."""
+    try:
+        kept = store.save_unsaved(cell, result)
+        where = f"its result is kept in {kept!r}, and the next run on this store stores it without training"
+    except (OSError, ValueError) as failed:
+        where = f"its result could not be kept beside the store either ({failed}), so the cell will run again"
+    cause = error.__cause__ if isinstance(error, StoreFullError) and error.__cause__ else error
+    return StoreFullError(
+        f"the disk holding the results store {store.path!r} is full ({cause}): cell {cell.label} "
+        f"({cell.key[:12]}) trained but was not stored; {where}. {summary.ran} cells of this run were stored "
+        "before it stopped and gave up its claims: free some space and run the same command again"
+    )
+
+
+def _release(store: ResultStore, key: str | None, run_id: str) -> None:
+    """Give up one claim (or all of ``run_id``'s); on a full or broken disk the claims go stale instead, and
+    another run takes them over once their heartbeat is old (:data:`fir_eval.store.STALE_SECONDS`)."""
+    try:
+        if key is None:
+            store.release_all(run_id)
+        else:
+            store.release(key, run_id)
+    except (OSError, StoreError, sqlite3.Error) as error:
+        print(f"fir-eval: warning: could not release the claims of this run ({error})", file=sys.stderr)
+
+
+def _store_unsaved(todo: list[Cell], store: ResultStore, summary: RunSummary) -> list[Cell]:
+    """Store the results an earlier run kept beside the store (a full disk); the cells still to run."""
+    rest = []
+    for cell in todo:
+        found = store.unsaved(cell.key)
+        if found is None:
+            rest.append(cell)
+            continue
+        path, result = found
+        store.put(cell, result, run_id=summary.run_id)
+        os.remove(path)
+        summary.recovered.append(cell.label)
+        summary.skipped += 1
+    return rest

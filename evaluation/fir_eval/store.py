@@ -17,11 +17,19 @@ created, and works on a file the user may not write; one opened for writing is
 checked to be writable at once, before any cell runs. A stored row that cannot be
 read (damaged JSON, wrong types) is skipped and listed in
 :attr:`ResultStore.corrupt` by its key, rather than failing the whole read; a
-value that is not finite (NaN, infinity) is never stored.
+value that is not finite (NaN, infinity) is never stored. A damaged page or a missing
+table is one :class:`StoreError` naming the store.
+
+A cell that finished while the disk was full (the write is tried twice) is not
+lost: its result is written beside the store, to ``STORE.unsaved/KEY.json``, the
+run stops with one error that names that file and gives up its claims, and the
+next run on the store stores that result instead of training the cell again.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import errno
 import json
 import math
 import os
@@ -86,6 +94,22 @@ class StoreError(FirMemoryError, RuntimeError):
     A :class:`~fir_memory.errors.FirMemoryError` like every error of the library, and a
     ``RuntimeError`` as it always was.
     """
+
+
+class StoreFullError(StoreError):
+    """The disk (or quota) holding the store is full: a finished cell could not be written."""
+
+
+_FULL = (errno.ENOSPC, errno.EDQUOT, errno.EFBIG)
+
+
+def is_full(error: BaseException) -> bool:
+    """Whether ``error`` says that the disk or quota is full (an ``OSError`` or sqlite's own message)."""
+    if isinstance(error, StoreFullError):
+        return True
+    if isinstance(error, OSError):
+        return error.errno in _FULL
+    return isinstance(error, sqlite3.OperationalError) and "full" in str(error).lower()
 
 
 @dataclass(frozen=True)
@@ -277,6 +301,62 @@ class ResultStore:
                 self._db.execute("DELETE FROM claims WHERE key = ?", (cell.key,))
         except sqlite3.IntegrityError as error:
             raise StoreError(f"cell {cell.label} ({cell.key[:12]}) is already stored") from error
+        except (sqlite3.OperationalError, OSError) as error:
+            if is_full(error):
+                raise StoreFullError(
+                    f"cell {cell.label} ({cell.key[:12]}) was not stored: the disk holding {self.path!r} is "
+                    f"full ({error})"
+                ) from error
+            raise
+
+    # -- results that could not be stored (a full disk) -------------------------------------
+
+    @property
+    def unsaved_folder(self) -> str:
+        """Where results that could not be stored wait, one JSON file per cell key: beside the store."""
+        return self.path + ".unsaved"
+
+    def save_unsaved(self, cell: Cell, result: CellResult) -> str:
+        """Write a finished cell's result beside the store, as JSON, for the next run to store.
+
+        Returns:
+            The file's path.
+
+        Raises:
+            OSError: it could not be written either.
+        """
+        os.makedirs(self.unsaved_folder, exist_ok=True)
+        path = os.path.join(self.unsaved_folder, f"{cell.key}.json")
+        record = {"key": cell.key, "cell": cell.label, "result": dataclasses.asdict(result)}
+        partial = path + ".partial"
+        try:
+            with open(partial, "w") as handle:
+                json.dump(record, handle, allow_nan=False)
+                handle.flush()
+                os.fsync(handle.fileno())
+            os.replace(partial, path)
+        except BaseException:
+            with _quietly():
+                os.remove(partial)
+            raise
+        return path
+
+    def unsaved(self, key: str) -> tuple[str, CellResult] | None:
+        """The result of cell ``key`` that a run could not store (its path and result), if there is one."""
+        from fir_eval.cell import CellResult
+
+        path = os.path.join(self.unsaved_folder, f"{key}.json")
+        if not os.path.isfile(path):
+            return None
+        try:
+            with open(path) as handle:
+                record = json.load(handle)
+            return path, CellResult(**record["result"])
+        except (OSError, ValueError, TypeError, KeyError) as error:
+            raise StoreError(
+                f"cannot read the unsaved result {path!r} ({type(error).__name__}: {error}); delete it to "
+                "run its cell again"
+            ) from error
 
     # -- claims: several runs on one store ------------------------------------------------
 
@@ -461,6 +541,14 @@ def _expect(ok: bool, name: str, what: str, value: Any) -> None:
     if not ok:
         shown = repr(value)
         raise ValueError(f"{name} must be {what}, got {shown[:60] + '...' if len(shown) > 60 else shown}")
+
+
+@contextmanager
+def _quietly() -> Iterator[None]:
+    try:
+        yield
+    except OSError:
+        pass
 
 
 def _connect_and_probe(uri: str) -> sqlite3.Connection:

@@ -3,6 +3,7 @@ skipped row named by its key; never a raw traceback. Nothing here trains."""
 
 from __future__ import annotations
 
+import errno
 import json
 import sqlite3
 from pathlib import Path
@@ -175,3 +176,96 @@ def test_field_out_an_existing_folder_writes_into_it(tmp_path, capsys):
     written = folder / "field-oracle-LavaGapS5.png"
     assert out.strip() == str(written) and written.stat().st_size > 1000
     assert not (tmp_path / "figures.png").exists()
+
+
+# -- item 5: a full disk loses no trained cell ----------------------------------------------------
+
+
+@pytest.fixture
+def fake_training(monkeypatch):
+    """Cells "train" instantly; the keys they were given are recorded."""
+    import fir_eval.executors as executors
+    from fir_eval.cell import CellResult
+
+    calls: list[str] = []
+
+    def fake(cell):
+        calls.append(cell.key)
+        return CellResult(metrics={"eval_return": 0.5}, curves=[{"step": 1, "return": 0.25}], fit_report=None,
+                          versions={"x": "1"}, wall_seconds=1.0)  # fmt: skip
+
+    monkeypatch.setattr(executors, "run_cell", fake)
+    monkeypatch.setattr(executors, "FULL_RETRY_SECONDS", 0.0)
+    return calls
+
+
+def full_disk_after(monkeypatch, stored: int) -> list[int]:
+    """Let ``stored`` cells be written, then make every write of the store fail with ENOSPC until the
+    returned list is cleared (space freed)."""
+    from fir_eval.store import ResultStore
+
+    real, attempts = ResultStore.put, []
+
+    def put(self, cell, result, *, run_id):
+        if attempts is not None and attempts != [None]:
+            attempts.append(1)
+            if len(attempts) > stored:
+                raise OSError(errno.ENOSPC, "No space left on device")
+        return real(self, cell, result, run_id=run_id)
+
+    monkeypatch.setattr(ResultStore, "put", put)
+    return attempts
+
+
+def run_args(store: Path) -> list[str]:
+    return ["run", "--backends", "knn", "--envs", "MiniGrid-DistShift1-v0", "--seeds", "2", "--workers", "1",
+            "--no-progress", "--quiet", "--store", str(store)]  # fmt: skip
+
+
+def test_a_full_disk_keeps_the_trained_cell_releases_claims_and_is_one_error(
+    tmp_path, fake_training, monkeypatch, capsys
+):
+    store = tmp_path / "r.sqlite"
+    attempts = full_disk_after(monkeypatch, stored=1)
+    code, _, err = run_cli(run_args(store), capsys)
+    assert code == 2
+    line = one_error(err, "run")
+    assert "is full ([Errno 28] No space left on device)" in line and "trained but was not stored" in line
+    assert len(fake_training) == 2 and len(attempts) == 3  # the second cell: stored, retried once, kept
+    kept = list((tmp_path / "r.sqlite.unsaved").glob("*.json"))
+    assert len(kept) == 1 and repr(str(kept[0])) in line
+    assert json.loads(kept[0].read_text())["result"]["metrics"] == {"eval_return": 0.5}
+    db = sqlite3.connect(store)
+    assert db.execute("SELECT COUNT(*) FROM cells").fetchone() == (1,)
+    assert db.execute("SELECT COUNT(*) FROM claims").fetchone() == (0,)  # no stale claim
+    db.close()
+
+    attempts[:] = [None]  # space again: the next run stores the kept result without training it
+    key = kept[0].stem
+    assert key == fake_training[1]
+    code, _, err = run_cli(run_args(store), capsys)
+    assert code == 0, err
+    assert "stored 1 cells whose results an earlier run kept" in err
+    assert fake_training.count(key) == 1 and len(fake_training) == 2 + 4  # the other four trained
+    assert not kept[0].exists()
+    db = sqlite3.connect(store)
+    assert db.execute("SELECT COUNT(*) FROM cells").fetchone() == (6,)
+    db.close()
+
+
+def test_a_write_that_succeeds_on_the_retry_stores_the_cell(tmp_path, fake_training, monkeypatch, capsys):
+    from fir_eval.store import ResultStore
+
+    real, failures = ResultStore.put, [1]
+
+    def put(self, cell, result, *, run_id):
+        if failures:
+            failures.pop()
+            raise sqlite3.OperationalError("database or disk is full")
+        return real(self, cell, result, run_id=run_id)
+
+    monkeypatch.setattr(ResultStore, "put", put)
+    code, _, err = run_cli(run_args(tmp_path / "r.sqlite"), capsys)
+    assert code == 0, err
+    assert "ran 6, skipped 0 already stored, failed 0" in err
+    assert not (tmp_path / "r.sqlite.unsaved").exists()
