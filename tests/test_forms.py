@@ -11,7 +11,7 @@ from gymnasium.vector import SyncVectorEnv
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 from fir_memory import ConfigError
-from fir_memory.forms import FearForms, ShieldRule, parse, wrap
+from fir_memory.forms import ExperienceSettings, FearForms, ShieldCost, ShieldRule, parse, wrap
 from fir_memory.testing.wrappers import Corridor, _probe_backend, corridor_memory
 from fir_memory.wrappers import env, sb3, vector
 
@@ -125,3 +125,15 @@ def test_an_old_path_still_gives_its_name_and_warns_with_the_new_one(module):
     assert new.__module__ in str(caught[0].message) and new.__name__ in str(caught[0].message)
     with pytest.raises(AttributeError):
         old.NoSuchName  # noqa: B018
+
+
+@pytest.mark.parametrize("seed", [-1, 1.5, 2**40, True])
+def test_a_shield_or_experience_seed_that_is_no_seed_is_refused_with_a_library_error(seed):
+    from fir_memory import InvalidArgumentError
+    from fir_memory.forms.experience import ExperienceRecorder
+    from fir_memory.forms.shield import ShieldStep
+
+    with pytest.raises(InvalidArgumentError, match="seed must be an integer"):
+        ShieldStep(ShieldRule(), ShieldCost(), 1, seed)
+    with _probe_backend(), pytest.raises(InvalidArgumentError, match="seed must be an integer"):
+        ExperienceRecorder(corridor_memory(), 1, ExperienceSettings(), seed)

@@ -40,7 +40,7 @@ import numpy as np
 from fir_memory.dataset import AVOID, OTHER
 from fir_memory.errors import FirMemoryError
 from fir_memory.memory import FearMemory
-from fir_memory.settings import Settings, require
+from fir_memory.settings import Settings, check_seed, require
 
 FailurePredicate = Callable[[dict[str, Any], bool, float], bool]
 """``failure(info, terminated, extrinsic_reward) -> bool`` for the step that ended an episode."""
@@ -101,7 +101,7 @@ class ExperienceRecorder:
         self.memory = memory
         self.settings = settings
         self.n_envs = n_envs
-        self.rng = np.random.default_rng(seed)
+        self.rng = np.random.default_rng(check_seed(seed))
         self._ring: np.ndarray | None = None
         self._count = np.zeros(n_envs, dtype=np.int64)
         self._reservoir: np.ndarray | None = None

@@ -35,7 +35,7 @@ import numpy as np
 
 from fir_memory.errors import InvalidArgumentError, NotResetError
 from fir_memory.forms.schedule import CONSTANT, FearSchedule
-from fir_memory.settings import Settings, require
+from fir_memory.settings import Settings, check_seed, require
 
 MINIGRID_FORWARD = 2
 MINIGRID_DONE = 6
@@ -154,7 +154,7 @@ class ShieldStep:
         self.rule = rule
         self.cost = cost
         self.n_envs = n_envs
-        self.rng = np.random.default_rng(seed)
+        self.rng = np.random.default_rng(check_seed(seed))
         self.steps = 0
         self.interventions = 0
 
