@@ -17,6 +17,8 @@ from typing import Any
 
 from fir_memory.errors import ConfigError
 
+_INTEGER = re.compile(r"[+-]?[0-9]+", re.ASCII)
+_FLOAT = re.compile(r"[+-]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][+-]?[0-9]+)?", re.ASCII)
 _SPEC = re.compile(r"^\s*([A-Za-z][A-Za-z0-9_\-]*)\s*(?:\[(.*)\])?\s*$")
 
 
@@ -100,15 +102,21 @@ def split_specs(text: str) -> list[BackendSpec]:
 
 
 def parse_value(raw: str) -> Any:
-    """Read one config value from text."""
+    """Read one config value from text.
+
+    An integer is ASCII digits with an optional sign (``3``, ``-2``); a float is a plain decimal
+    with an optional exponent (``0.5``, ``-.5``, ``1e-3``, ``2.``). Anything else, underscores
+    (``1_0``), other scripts' digits, ``inf`` and ``nan`` included, stays text, which a numeric
+    config field then refuses by name.
+    """
     lowered = raw.lower()
     if lowered in ("true", "false"):
         return lowered == "true"
-    for kind in (int, float):
-        try:
-            return kind(raw)
-        except ValueError:
-            pass
+    number = raw.strip()
+    if _INTEGER.fullmatch(number):
+        return int(number)
+    if _FLOAT.fullmatch(number):
+        return float(number)
     if len(raw) >= 2 and raw[0] == raw[-1] and raw[0] in "'\"":
         return raw[1:-1]
     return raw
