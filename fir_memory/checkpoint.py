@@ -403,10 +403,8 @@ def load(
     memory = built if built is not None else _build(where, cls, settings, backend, encoder_state)
     try:
         memory.check_state(dict(state))
-    except CheckpointError as error:
-        raise type(error)(f"{where!r}: {error}") from error
-    except FirMemoryError:
-        raise
+    except FirMemoryError as error:
+        raise CheckpointError(f"{where!r}: {error}") from error
     except Exception as error:
         raise CheckpointError(
             f"{where!r}: backend {backend!r} could not check its tensors: {type(error).__name__}: {error}"

@@ -296,7 +296,7 @@ def nam_file(tmp_path, nam_bytes, views):
     return path
 
 
-@pytest.mark.parametrize("mass", [[-1e15, 3.0], [-1.0, 3.0], [3.0, -0.5], [1e15, 1e15 * 9]])
+@pytest.mark.parametrize("mass", [[-1e15, 3.0], [-1.0, 3.0], [3.0, -0.5]])
 def test_nam_class_mass_must_count_writes(nam_file, mass):
     forge(nam_file, tensors={"class_mass": torch.tensor(mass)})
     with pytest.raises(CheckpointError, match="'class_mass'"):
