@@ -389,12 +389,12 @@ def load(
             "allow_old_format=True; save it again to add one",
             stacklevel=2,
         )
-    elif not hmac.compare_digest(metadata["sha256"], digest(metadata, state)):
+    elif not _same(metadata["sha256"], digest(metadata, state)):
         raise CheckpointError(
             f"{where!r} does not match its digest: its config or tensors were changed after it was "
             "saved (edited by hand, or damaged). Change a memory through fir-memory and save it again"
         )
-    if key is not None and not hmac.compare_digest(metadata[SIGNATURE_FIELD], signature(metadata, key)):
+    if key is not None and not _same(metadata[SIGNATURE_FIELD], signature(metadata, key)):
         raise SignatureError(
             f"{where!r} is not signed with this key: it was signed with another one, or changed "
             "after it was signed"
@@ -454,6 +454,11 @@ def describe(path: str | os.PathLike[str]) -> dict[str, Any]:
 
 
 # -- the checks ---------------------------------------------------------------------
+
+
+def _same(saved: str, computed: str) -> bool:
+    """Whether a saved digest or signature is the computed one (in constant time; any text)."""
+    return hmac.compare_digest(saved.encode("utf-8", "surrogatepass"), computed.encode())
 
 
 def _check_key(key: Any) -> bytes:

@@ -420,3 +420,30 @@ def test_ntm_with_one_slot_per_example_writes_every_slot(ntm_bytes, tmp_path):
     forge(path, tensors={"written": written})
     with pytest.raises(CheckpointError, match="'written' marks 1 of \\d+ slots unwritten"):
         fir_memory.load(path)
+
+
+@pytest.mark.parametrize("field", ["sha256", "hmac_sha256"])
+def test_a_digest_or_signature_that_is_not_hex_is_refused(tmp_path, views, field):
+    memory = fir_memory.create("knn", k=3)
+    memory.fit(views, seed=0)
+    path = tmp_path / "m.safetensors"
+    memory.save(path, key=KEY)
+    forge(path, metadata={field: "é" * 64}, rehash=False)
+    with pytest.raises(CheckpointError, match="digest" if field == "sha256" else "not signed with this key"):
+        fir_memory.load(path, key=KEY)
+
+
+def test_knn_popcounts_are_checked_in_a_large_memory(knn_file):
+    _, tensors = read(knn_file)
+    copies = 9000 // len(tensors["values"]) + 1
+    large = {
+        name: tensors[name].repeat(copies, *([1] * (tensors[name].ndim - 1)))
+        for name in ("packed", "popcounts", "values")
+    }
+    forge(knn_file, tensors=large)
+    assert fir_memory.load(knn_file).stored_count() > 9000  # consistent: it loads
+    popcounts = large["popcounts"].clone()
+    popcounts[8999] = -3
+    forge(knn_file, tensors={"popcounts": popcounts})
+    with pytest.raises(CheckpointError, match="'popcounts' holds -3 for row 8999"):
+        fir_memory.load(knn_file)
