@@ -14,7 +14,7 @@ from fir_memory.checkpoint import load
 from fir_memory.dataset import PhobiaDataset
 from fir_memory.errors import CheckpointError, DataError, FirMemoryError
 from fir_memory.minigrid.collection import TRANSFER_ENVS, collect, collect_with_heldout, labelled
-from fir_memory.registry import backend_class, create, list_backends
+from fir_memory.registry import NAME_RULE, backend_class, create, invalid_entry_points, list_backends
 from fir_memory.specs import parse_spec, split_specs
 
 
@@ -32,6 +32,13 @@ def format_table(headers: Sequence[str], rows: Sequence[Sequence[object]]) -> st
 
 def _cmd_backends(args: argparse.Namespace) -> int:
     records = list_backends()
+    invalid = invalid_entry_points()
+    for info in invalid:
+        print(
+            f"fir-memory backends: warning: ignored the entry point {info.name!r} of distribution "
+            f"{info.distribution} ({info.value}): {NAME_RULE}",
+            file=sys.stderr,
+        )
     if not records:
         print("no backends installed (entry-point group fir_memory.backends)")
         return 0
@@ -54,7 +61,7 @@ def _cmd_backends(args: argparse.Namespace) -> int:
     if args.check:
         headers.append("status")
     print(format_table(headers, rows))
-    return 1 if failed else 0
+    return 1 if failed or (args.check and invalid) else 0
 
 
 def _writable_file(path: str, what: str) -> None:

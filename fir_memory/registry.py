@@ -15,6 +15,8 @@ from __future__ import annotations
 
 import difflib
 import re
+import signal
+import threading
 from collections.abc import Callable
 from dataclasses import dataclass
 from importlib.metadata import EntryPoint, entry_points
@@ -38,6 +40,11 @@ GROUP = "fir_memory.backends"
 MemoryT = TypeVar("MemoryT", bound=type[FearMemory])
 
 _NAME = re.compile(r"^[a-z][a-z0-9_\-]*$")
+_ENTRY_NAME = re.compile(r"[A-Za-z][A-Za-z0-9_\-]*")
+NAME_RULE = (
+    "a backend name is a letter, then letters, digits, '_' or '-' (what a spec such as 'knn[k=3]' can name)"
+)
+"""The rule every entry-point name must follow to be a backend."""
 _in_process: dict[str, type[FearMemory]] = {}
 
 
@@ -55,7 +62,7 @@ class BackendInfo:
     """That distribution's version."""
 
 
-def _entry_points() -> list[tuple[BackendInfo, EntryPoint]]:
+def _all_entry_points() -> list[tuple[BackendInfo, EntryPoint]]:
     found: dict[tuple[str, str, str | None], tuple[BackendInfo, EntryPoint]] = {}
     for point in entry_points(group=GROUP):
         dist = getattr(point, "dist", None)
@@ -64,6 +71,19 @@ def _entry_points() -> list[tuple[BackendInfo, EntryPoint]]:
         info = BackendInfo(point.name, point.value, dist_name, version)
         found.setdefault((info.name, info.value, info.distribution), (info, point))
     return list(found.values())
+
+
+def _entry_points() -> list[tuple[BackendInfo, EntryPoint]]:
+    """The entry points whose names are valid backend names."""
+    return [(info, point) for info, point in _all_entry_points() if _ENTRY_NAME.fullmatch(info.name)]
+
+
+def invalid_entry_points() -> list[BackendInfo]:
+    """Entry points of the group whose names break :data:`NAME_RULE`: never listed, never created."""
+    return sorted(
+        (info for info, _ in _all_entry_points() if not _ENTRY_NAME.fullmatch(info.name)),
+        key=lambda info: (info.name, info.distribution or ""),
+    )
 
 
 def list_backends() -> list[BackendInfo]:
@@ -147,14 +167,21 @@ def backend_class(name: str) -> type[FearMemory]:
         return _in_process[name]
     candidates = [(info, point) for info, point in _entry_points() if info.name == name]
     if not candidates:
+        for info in invalid_entry_points():
+            if info.name == name:
+                raise UnknownBackendError(
+                    f"the entry point {name!r} of distribution {info.distribution} ({info.value}) is not a "
+                    f"backend: {NAME_RULE}; the plugin must rename it"
+                )
         raise UnknownBackendError(_unknown_message(name))
     if len(candidates) > 1:
         claimants = " and ".join(f"{info.distribution} ({info.value})" for info, _ in candidates)
         raise DuplicateBackendError(f"backend {name!r} is declared by {claimants}; uninstall one of them")
     info, point = candidates[0]
     try:
-        cls = point.load()
-    except (Exception, SystemExit) as error:  # a plugin that calls sys.exit() must not end the caller
+        cls = _load(point)
+    except _PluginImportError as failure:  # sys.exit(), a KeyboardInterrupt of its own: the plugin's failure
+        error = failure.error
         raise BackendImportError(
             f"backend {name!r} from distribution {info.distribution} ({info.value}) failed to "
             f"import: {type(error).__name__}: {error}"
@@ -165,6 +192,48 @@ def backend_class(name: str) -> type[FearMemory]:
             f"which is not a FearMemory subclass"
         )
     return cls
+
+
+class _PluginImportError(Exception):
+    """Whatever a plugin raised at import, real Ctrl-C aside."""
+
+    def __init__(self, error: BaseException) -> None:
+        super().__init__(str(error))
+        self.error = error
+
+
+def _load(point: EntryPoint) -> Any:
+    """Import an entry point; a real Ctrl-C (a SIGINT that arrived meanwhile) is raised on as it came.
+
+    Any other exception, ``KeyboardInterrupt`` included when no SIGINT arrived, is the plugin's.
+    """
+    interrupted = threading.Event()
+    previous = None
+    if threading.current_thread() is threading.main_thread():
+        previous = signal.getsignal(signal.SIGINT)
+
+        def note(signum: int, frame: Any) -> None:
+            interrupted.set()
+            if callable(previous):
+                previous(signum, frame)
+            elif previous != signal.SIG_IGN:
+                raise KeyboardInterrupt
+
+        try:
+            signal.signal(signal.SIGINT, note)
+        except ValueError:  # not allowed here after all: no SIGINT is noted
+            previous = None
+    try:
+        return point.load()
+    except KeyboardInterrupt as error:
+        if interrupted.is_set():
+            raise
+        raise _PluginImportError(error) from error
+    except BaseException as error:
+        raise _PluginImportError(error) from error
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGINT, previous)
 
 
 def create(name: str, /, **config: Any) -> FearMemory:
