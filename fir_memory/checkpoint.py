@@ -580,6 +580,11 @@ def _header_fields(
         raise CheckpointError(
             f"{where!r} has a damaged header: 'fitted' must be true or false, got {fitted!r}"
         )
+    if not fitted:
+        raise CheckpointError(
+            f"{where!r} has a damaged header: 'fitted' is false; expected true (only fitted memories "
+            "are saved, and an unfitted one would refuse to score)"
+        )
     return backend, config, encoder_state, fitted
 
 

@@ -447,3 +447,9 @@ def test_knn_popcounts_are_checked_in_a_large_memory(knn_file):
     forge(knn_file, tensors={"popcounts": popcounts})
     with pytest.raises(CheckpointError, match="'popcounts' holds -3 for row 8999"):
         fir_memory.load(knn_file)
+
+
+def test_a_checkpoint_marked_unfitted_is_refused(knn_file):
+    forge(knn_file, metadata={"fitted": "false"})
+    with pytest.raises(CheckpointError, match="'fitted' is false; expected true"):
+        fir_memory.load(knn_file)
