@@ -14,6 +14,7 @@ from fir_memory.checkpoint import load
 from fir_memory.dataset import PhobiaDataset
 from fir_memory.errors import CheckpointError, DataError, FirMemoryError
 from fir_memory.minigrid.collection import TRANSFER_ENVS, collect, collect_with_heldout, labelled
+from fir_memory.minigrid.envs import minigrid_env
 from fir_memory.registry import NAME_RULE, backend_class, create, invalid_entry_points, list_backends
 from fir_memory.specs import parse_spec, split_specs
 
@@ -86,38 +87,6 @@ def seed_argument(text: str) -> int:
     if seed is None or not 0 <= seed < SEED_LIMIT:
         raise argparse.ArgumentTypeError(f"a seed is a whole number in [0, 2**32), got {text!r}")
     return seed
-
-
-def minigrid_env(env_id: str, option: str = "environment") -> str:
-    """Check that ``env_id`` names a registered MiniGrid environment, before any work is done.
-
-    Args:
-        env_id: the id given.
-        option: how the command line calls it, for the message.
-
-    Returns:
-        The id.
-
-    Raises:
-        DataError: it is not registered with gymnasium, or is not a MiniGrid environment.
-    """
-    import gymnasium as gym
-    import minigrid  # noqa: F401  (registers the MiniGrid environments)
-
-    expected = "expected a MiniGrid environment id such as MiniGrid-LavaGapS7-v0"
-    if not isinstance(env_id, str) or not env_id.strip():
-        raise DataError(f"{option} is empty; {expected}")
-    try:
-        spec = gym.spec(env_id)
-    except gym.error.Error as error:
-        raise DataError(
-            f"{option} {env_id!r} is not a registered environment ({error}); {expected}"
-        ) from None
-    entry = spec.entry_point
-    module = entry if isinstance(entry, str) else getattr(entry, "__module__", "")
-    if not str(module).startswith("minigrid"):
-        raise DataError(f"{option} {env_id!r} is not a MiniGrid environment (it is {module}); {expected}")
-    return env_id
 
 
 def _observations(n: int, option: str = "--n") -> None:

@@ -98,7 +98,7 @@ def _check_steps(config: EvalConfig) -> None:
 
 def _check_envs(envs: Sequence[str]) -> None:
     """Every ``--envs`` entry is a registered MiniGrid environment, before any cell runs."""
-    from fir_memory.cli import minigrid_env
+    from fir_memory.minigrid.envs import minigrid_env
 
     for env in envs:
         minigrid_env(env.strip(), "--envs entry")
@@ -273,8 +273,8 @@ def _cmd_plot(args: argparse.Namespace) -> int:
 def _cmd_field(args: argparse.Namespace) -> int:
     from fir_eval.field import draw_field, fear_field
     from fir_memory import create, load
-    from fir_memory.cli import minigrid_env
     from fir_memory.minigrid.collection import collect_with_heldout
+    from fir_memory.minigrid.envs import minigrid_env
     from fir_memory.specs import parse_spec
 
     minigrid_env(args.env, "--env")
