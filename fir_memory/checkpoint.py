@@ -20,8 +20,9 @@ wrong and what was expected:
 1. the header, before any tensor is read or hashed: a safetensors header of this
    format and a readable version, at most 100 MB, listing at most
    :data:`MAX_TENSORS` tensors, strict JSON (no ``NaN`` or ``Infinity``, no nesting
-   deep enough to exhaust the parser), the config a JSON object; format 1 (no
-   digest) only with ``allow_old_format=True``; with a ``key``, a signature;
+   deep enough to exhaust the parser), the config a JSON object, the memory marked
+   fitted; format 1 (no digest) only with ``allow_old_format=True``; with a
+   ``key``, a signature;
 2. the config: validated by the backend's config class (types, finite floats,
    the size bounds of :attr:`~fir_memory.config.MemoryConfig.size_limits`), and the
    encoder's state against the config's encoder (a vector encoder's statistics
@@ -405,6 +406,11 @@ def load(
         memory.check_state(dict(state))
     except FirMemoryError as error:
         raise CheckpointError(f"{where!r}: {error}") from error
+    except KeyError as error:
+        raise CheckpointError(
+            f"{where!r} lacks tensor {error.args[0]!r}, which backend {backend!r} with its saved config "
+            "builds and reads"
+        ) from error
     except Exception as error:
         raise CheckpointError(
             f"{where!r}: backend {backend!r} could not check its tensors: {type(error).__name__}: {error}"

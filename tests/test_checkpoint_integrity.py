@@ -453,3 +453,12 @@ def test_a_checkpoint_marked_unfitted_is_refused(knn_file):
     forge(knn_file, metadata={"fitted": "false"})
     with pytest.raises(CheckpointError, match="'fitted' is false; expected true"):
         fir_memory.load(knn_file)
+
+
+def test_a_checkpoint_without_a_tensor_its_backend_reads_names_it(knn_file):
+    metadata, tensors = read(knn_file)
+    del tensors["values"]
+    metadata["sha256"] = checkpoint.digest(metadata, tensors)
+    save_file(tensors, knn_file, metadata=metadata)
+    with pytest.raises(CheckpointError, match="lacks tensor 'values', which backend 'knn'"):
+        fir_memory.load(knn_file)
