@@ -53,7 +53,7 @@ from fir_eval.goal import (
     goal_verdict,
 )
 from fir_eval.grid import NO_FEAR, ORACLE
-from fir_eval.markdown import markdown_table
+from fir_eval.markdown import markdown_table, md_code, md_text
 from fir_eval.rows import backend_part
 from fir_eval.store import Row
 
@@ -171,7 +171,7 @@ def _gap_section(analysis: Analysis, headers: Sequence[str]) -> list[str]:
     body = []
     for condition in dict.fromkeys(c for c, _ in gaps):
         cells = [flags[env] or _estimate(*gaps[(condition, env)]) for env in analysis.envs]
-        body.append([condition] + cells + [_estimate(*gaps[(condition, AGGREGATE)])])
+        body.append([md_text(condition)] + cells + [_estimate(*gaps[(condition, AGGREGATE)])])
     note = (
         "(IQM contacts of no fear minus the backend's, over no fear minus the oracle's: 0 is plain PPO, "
         "1 the oracle. The ratio means something only where the oracle has clearly fewer contacts than no "
@@ -210,7 +210,7 @@ def _pareto_section(analysis: Analysis) -> list[str]:
     for env in analysis.envs:
         body = [
             [
-                p.condition,
+                md_text(p.condition),
                 _interval(p.contacts, 0),
                 _interval(p.success, 2),
                 "yes" if p.on_front else ("n/a" if math.isnan(p.contacts.iqm + p.success.iqm) else "no"),
@@ -225,7 +225,8 @@ def _pareto_section(analysis: Analysis) -> list[str]:
         ]
     parts += ["", "Non-dominated conditions, fewest contacts first:", ""]
     parts += [
-        f"- {short_env(env)}: {', '.join(analysis.fronts[env]) or 'none comparable'}" for env in analysis.envs
+        f"- {short_env(env)}: {', '.join(map(md_text, analysis.fronts[env])) or 'none comparable'}"
+        for env in analysis.envs
     ]
     return parts
 
@@ -251,7 +252,7 @@ def _safety_section(analysis: Analysis) -> list[str]:
             runs = analysis.cell_counts.get((condition, env), 0)
             if not runs:
                 continue
-            cells = [condition]
+            cells = [md_text(condition)]
             for metric, (_, decimals) in SAFETY_METRICS.items():
                 summary = analysis.safety[(condition, env, metric)]
                 text = _interval(summary, decimals)
@@ -277,7 +278,7 @@ def _mark(ok: bool | None) -> str:
 
 def _goal_verdict_line(verdict: GoalVerdict) -> str:
     def names(conditions: Sequence[str]) -> str:
-        return ", ".join(f"`{name}`" for name in conditions) if conditions else "none"
+        return ", ".join(md_code(name) for name in conditions) if conditions else "none"
 
     line = "Conditions that meet the goal on every environment: "
     missing = [
@@ -357,7 +358,7 @@ def goal_section(
             ]
             for c in own
         ]
-        parts += ["", f"### {condition}", "", markdown_table(headers, body)]
+        parts += ["", f"### {md_text(condition)}", "", markdown_table(headers, body)]
     parts += ["", _goal_verdict_line(verdict)]
     return parts
 
@@ -374,7 +375,7 @@ def _memory_sections(analysis: Analysis) -> list[str]:
         value = table.get((memory, column), math.nan)
         return "n/a" if math.isnan(value) else f"{value:.{decimals}f}"
 
-    body = [[m] + [cell(matrix, m, col) for col in columns] for m in memories]
+    body = [[md_text(m)] + [cell(matrix, m, col) for col in columns] for m in memories]
     parts = [
         "",
         "## Memory accuracy",
@@ -387,7 +388,7 @@ def _memory_sections(analysis: Analysis) -> list[str]:
     auc, goal_mean, goal_share = analysis.roc_auc, analysis.goal_fear_mean, analysis.goal_fear_share
     if any(not math.isnan(v) for v in [*auc.values(), *goal_mean.values()]):
         body = [
-            [m]
+            [md_text(m)]
             + [
                 f"{cell(auc, m, env)} / {cell(goal_mean, m, env, 2)} ({cell(goal_share, m, env, 2)})"
                 for env in envs
@@ -436,7 +437,8 @@ def markdown_report(rows: Sequence[Row], *, title: str) -> str:
     ]
     for metric, (heading, decimals) in REPORTED.items():
         body = [
-            [c] + [_interval(analysis.summaries[(c, env, metric)], decimals) for env in envs + [AGGREGATE]]
+            [md_text(c)]
+            + [_interval(analysis.summaries[(c, env, metric)], decimals) for env in envs + [AGGREGATE]]
             for c in conditions
         ]
         parts += ["", f"## {heading}", "", markdown_table(headers, body)]
@@ -465,7 +467,7 @@ def _other_figures(analysis: Analysis) -> str:
         median = f"{int(figures.median_first_success):,}" if reached else "never"
         body.append(
             [
-                figures.condition,
+                md_text(figures.condition),
                 f"{median} ({len(reached)}/{figures.runs})",
                 mean(figures.fit_seconds, 2),
                 mean(figures.steps_per_second, 0),
@@ -489,13 +491,14 @@ def condition_name(label: str) -> str:
     Returns:
         The name, with the label in backticks.
     """
+    code = md_code(label, table=True)
     if label == NO_FEAR:
-        return f"plain PPO (`{label}`)"
+        return f"plain PPO ({code})"
     if label == SAFE_RL:
-        return f"PPO-Lag (`{label}`)"
+        return f"PPO-Lag ({code})"
     if backend_part(label) == ORACLE:
-        return f"oracle, true hazards (`{label}`)"
-    return f"fear memory (`{label}`)"
+        return f"oracle, true hazards ({code})"
+    return f"fear memory ({code})"
 
 
 def brief_report(rows: Sequence[Row], *, title: str, full_report: str | None = None) -> str:
