@@ -68,10 +68,13 @@ def test_a_store_without_its_cells_table_is_one_error(store_copy, command, capsy
 
 @pytest.mark.parametrize("command", ["list", "report"])
 def test_a_damaged_store_page_is_one_error(store_copy, command, capsys):
+    db = sqlite3.connect(store_copy)
+    page = db.execute("PRAGMA page_size").fetchone()[0]
+    (root,) = db.execute("SELECT rootpage FROM sqlite_master WHERE name = 'cells'").fetchone()
+    db.close()
     data = bytearray(store_copy.read_bytes())
-    page = 4096
-    for start in range(2 * page, len(data), page):  # every page but the header's
-        data[start + 8 : start + 200] = b"\xff" * 192
+    start = (root - 1) * page  # the cells table's own page: the schema and meta still read
+    data[start : start + 64] = b"\xff" * 64
     store_copy.write_bytes(bytes(data))
     code, _, err = run_cli([command, "--store", str(store_copy)], capsys)
     assert code == 2
