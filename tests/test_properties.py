@@ -337,7 +337,7 @@ def test_load_gives_a_working_memory_or_a_firmemoryerror(tmp_path, saved, data):
     else:
         try:
             with warnings.catch_warnings():
-                warnings.simplefilter("ignore")  # format 1 loads with a warning
+                warnings.simplefilter("ignore")  # a header edit may warn on its way to being refused
                 memory = fir_memory.load(path)
         except FirMemoryError:
             return
