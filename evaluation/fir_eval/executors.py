@@ -306,7 +306,7 @@ def run_grid(
 
     def claimed(candidates: Iterable[Cell]) -> Iterator[Cell]:
         for cell in candidates:
-            if store.claim(cell.key, summary.run_id):
+            if _claim(store, cell, summary):
                 yield cell
             else:
                 passed.append(cell)
@@ -353,6 +353,20 @@ def run_grid(
         _release(store, None, summary.run_id)
     summary.elsewhere.extend(cell.label for cell in passed)
     return summary
+
+
+def _claim(store: ResultStore, cell: Cell, summary: RunSummary) -> bool:
+    """Claim a cell; a store that cannot be written (a full disk) stops the run before the cell trains."""
+    try:
+        return store.claim(cell.key, summary.run_id)
+    except (OSError, sqlite3.OperationalError) as error:
+        full = is_full(error)
+        kind = StoreFullError if full else StoreError
+        raise kind(
+            f"the disk holding the results store {store.path!r} {'is full' if full else 'cannot be written'} "
+            f"({error}): the run stopped before cell {cell.label}, with no trained cell lost ({summary.ran} "
+            f"stored); {'free some space and ' if full else ''}run the same command again"
+        ) from error
 
 
 def _put(store: ResultStore, cell: Cell, result: CellResult, run_id: str) -> None:

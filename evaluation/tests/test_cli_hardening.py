@@ -272,3 +272,17 @@ def test_a_write_that_succeeds_on_the_retry_stores_the_cell(tmp_path, fake_train
     assert code == 0, err
     assert "ran 6, skipped 0 already stored, failed 0" in err
     assert not (tmp_path / "r.sqlite.unsaved").exists()
+
+
+def test_a_full_disk_when_claiming_stops_before_training(tmp_path, fake_training, monkeypatch, capsys):
+    from fir_eval.store import ResultStore
+
+    def claim(self, key, run_id):
+        raise sqlite3.OperationalError("database or disk is full")
+
+    monkeypatch.setattr(ResultStore, "claim", claim)
+    code, _, err = run_cli(run_args(tmp_path / "r.sqlite"), capsys)
+    assert code == 2
+    line = one_error(err, "run")
+    assert "is full (database or disk is full): the run stopped before cell" in line
+    assert "no trained cell lost" in line and fake_training == []
