@@ -15,7 +15,8 @@ that was killed are taken over.
 A store opened ``readonly`` (reports, plots, listings) is never written, never
 created, and works on a file the user may not write; one opened for writing is
 checked to be writable at once, before any cell runs. A stored row that cannot be
-read (damaged JSON, wrong types) is skipped and listed in
+read (damaged JSON, wrong types, a ``total_steps`` that is not a whole number, curve points
+that are not numbers) is skipped and listed in
 :attr:`ResultStore.corrupt` by its key, rather than failing the whole read; a
 value that is not finite (NaN, infinity) is never stored. A damaged page or a missing
 table is one :class:`StoreError` naming the store.
