@@ -8,6 +8,7 @@ import numpy as np
 
 from fir_memory.dataset import PhobiaDataset
 from fir_memory.minigrid.collection import collect_with_heldout
+from fir_memory.registry import create
 
 SHOTS_PER_CLASS = 64
 """Examples per class of the standard phobia data to fit on."""
@@ -41,3 +42,23 @@ def _collected() -> tuple[PhobiaDataset, PhobiaDataset]:
 
 def _copy(data: PhobiaDataset) -> PhobiaDataset:
     return PhobiaDataset(data.obs.copy(), data.labels.copy(), dict(data.meta))
+
+
+def cartpole_accuracies(
+    backend: str, pairs: dict[int, tuple[PhobiaDataset, PhobiaDataset]], **config: object
+) -> list[float]:
+    """Held-out accuracy of a backend fitted on each seed's CartPole danger data (``encoder="vector"``).
+
+    Args:
+        backend: the registry name.
+        pairs: per seed, (fit data, held-out data), as the ``cartpole_danger`` fixture gives them.
+        config: further config fields.
+
+    Returns:
+        The accuracies, one per seed, each fit seeded with its seed.
+    """
+    accuracies = []
+    for seed, (train, heldout) in pairs.items():
+        memory = create(backend, encoder="vector", **config)
+        accuracies.append(memory.fit(train, heldout=heldout, seed=seed).heldout_accuracy)
+    return accuracies
