@@ -117,9 +117,9 @@ class PhobiaDataset:
         """Write the dataset to a compressed ``.npz`` file (no pickled objects).
 
         Raises:
-            DataError: ``meta`` is not JSON (a value JSON cannot hold, or NaN or infinity), or
-                ``path`` is a folder, lies in a folder that does not exist, or cannot be written;
-                nothing is written then.
+            DataError: ``meta`` is not JSON (a value JSON cannot hold, NaN or infinity, or a key
+                that is not a string), or ``path`` is a folder, lies in a folder that does not
+                exist, or cannot be written; nothing is written then.
         """
         where = _path(path)
         try:
@@ -128,6 +128,13 @@ class PhobiaDataset:
             raise DataError(
                 f"meta must be JSON-ready (strings, finite numbers, lists, dicts): {error}"
             ) from None
+        keys = _keys_not_text(self.meta)
+        if keys:  # JSON would write them as text: the loaded meta would not be the saved one
+            key = keys[0]
+            raise DataError(
+                f"meta must be JSON-ready: its keys must be strings, got {key!r} ({type(key).__name__}), "
+                "which JSON would turn into the string it prints as"
+            )
         if os.path.isdir(where):
             raise DataError(f"{where!r} is a folder; save a phobia dataset to a file in it (e.g. data.npz)")
         folder = os.path.dirname(where) or "."
@@ -189,6 +196,16 @@ class PhobiaDataset:
             raise
         except Exception as error:
             raise DataError(f"{where!r} is not a readable phobia dataset: {error}") from error
+
+
+def _keys_not_text(value: Any) -> list[Any]:
+    """The dict keys in ``value`` (nested in dicts, lists and tuples) that are not strings."""
+    if isinstance(value, dict):
+        found = [key for key in value if not isinstance(key, str)]
+        return found or [key for item in value.values() for key in _keys_not_text(item)]
+    if isinstance(value, (list, tuple)):
+        return [key for item in value for key in _keys_not_text(item)]
+    return []
 
 
 def _is_integer(value: Any) -> bool:

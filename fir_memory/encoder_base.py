@@ -102,6 +102,8 @@ def _as_array(obs: Any) -> np.ndarray:
             f"expected observations of at most double precision, got dtype {obs.dtype} (numpy's "
             "longdouble, which torch cannot hold): cast them with obs.astype(np.float64)"
         )
+    if not obs.dtype.isnative:  # big-endian data (from a file, a network): torch takes native order only
+        obs = obs.astype(obs.dtype.newbyteorder("="))
     return obs
 
 

@@ -11,6 +11,7 @@ condition in every table.
 
 from __future__ import annotations
 
+import math
 import re
 from dataclasses import dataclass, field
 from typing import Any
@@ -19,6 +20,8 @@ from fir_memory.errors import ConfigError
 
 _INTEGER = re.compile(r"[+-]?[0-9]+", re.ASCII)
 _FLOAT = re.compile(r"[+-]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][+-]?[0-9]+)?", re.ASCII)
+_MAX_DIGITS = 4000
+"""Longest integer read as a number (Python converts at most 4,300 digits)."""
 _SPEC = re.compile(r"^\s*([A-Za-z][A-Za-z0-9_\-]*)\s*(?:\[(.*)\])?\s*$")
 
 
@@ -107,15 +110,16 @@ def parse_value(raw: str) -> Any:
     An integer is ASCII digits with an optional sign (``3``, ``-2``); a float is a plain decimal
     with an optional exponent (``0.5``, ``-.5``, ``1e-3``, ``2.``). Anything else, underscores
     (``1_0``), other scripts' digits, ``inf`` and ``nan`` included, stays text, which a numeric
-    config field then refuses by name.
+    config field then refuses by name; so do a decimal beyond float's range (``1e999``) and an
+    integer of more than 4,000 digits.
     """
     lowered = raw.lower()
     if lowered in ("true", "false"):
         return lowered == "true"
     number = raw.strip()
-    if _INTEGER.fullmatch(number):
+    if _INTEGER.fullmatch(number) and len(number) <= _MAX_DIGITS:
         return int(number)
-    if _FLOAT.fullmatch(number):
+    if _FLOAT.fullmatch(number) and math.isfinite(float(number)):
         return float(number)
     if len(raw) >= 2 and raw[0] == raw[-1] and raw[0] in "'\"":
         return raw[1:-1]
@@ -127,4 +131,11 @@ def _format(value: Any) -> str:
         return "None"
     if isinstance(value, bool):
         return "true" if value else "false"
+    if isinstance(value, str) and _reads_otherwise(value):
+        return f"'{value}'"  # text that would read back as a number, a truth value or other text
     return str(value)
+
+
+def _reads_otherwise(text: str) -> bool:
+    """Whether ``text`` written bare in a spec reads back as something other than this text."""
+    return text != text.strip() or parse_value(text) != text or not isinstance(parse_value(text), str)

@@ -16,7 +16,6 @@ import time
 import numpy as np
 import pytest
 import torch
-from safetensors import safe_open
 from safetensors.torch import save_file
 
 import fir_memory
@@ -24,29 +23,9 @@ from fir_memory import checkpoint
 from fir_memory.checkpoint import OldFormatError, SignatureError
 from fir_memory.errors import ArgumentTypeError, CheckpointError, InvalidArgumentError
 from fir_memory.minigrid.collection import collect
+from fir_memory.testing.checkpoints import forge, read
 
 KEY = b"a secret key of 32 bytes, really"
-
-
-def read(path):
-    with safe_open(path, "pt") as archive:
-        return dict(archive.metadata()), {name: archive.get_tensor(name) for name in archive.keys()}
-
-
-def forge(path, *, metadata=None, tensors=None, config=None, encoder=None, rehash=True):
-    """Edit a saved checkpoint in place and recompute its public digest, as an editor would."""
-    saved_metadata, saved_tensors = read(path)
-    metadata = {**saved_metadata, **(metadata or {})}
-    tensors = {**saved_tensors, **(tensors or {})}
-    if config:
-        metadata["config"] = json.dumps({**json.loads(metadata["config"]), **config})
-    if encoder:
-        metadata["encoder"] = json.dumps({**json.loads(metadata["encoder"]), **encoder})
-    if rehash:
-        metadata["sha256"] = checkpoint.digest(metadata, tensors)
-    metadata = {name: value for name, value in metadata.items() if value is not None}
-    save_file(tensors, path, metadata=metadata)
-    return metadata, tensors
 
 
 @pytest.fixture(scope="module")
