@@ -193,10 +193,12 @@ def by_condition(rows: list[list[str]], first_figure: int) -> dict[str, list[str
     return {condition(row[0]): figures(row[first_figure:]) for row in rows}
 
 
-def test_the_results_page_copies_the_study() -> None:
+@pytest.mark.parametrize("page", [RESULTS, ROOT / "README.md"], ids=["results", "README"])
+def test_the_results_page_and_the_readme_copy_the_study(page: Path) -> None:
     header = "| condition | seeds | LavaGapS5 | Dynamic-Obstacles-Random-5x5 |"
     study = (REPORTS / "study" / "README.md").read_text(encoding="utf-8")
-    assert table(RESULTS.read_text(encoding="utf-8"), header) == table(study, header)
+    assert table(page.read_text(encoding="utf-8"), header) == table(study, header)
+    assert "evaluation/results/study/README.md" in page.read_text(encoding="utf-8")
 
 
 def test_the_results_page_copies_fear_that_pays() -> None:

@@ -17,22 +17,6 @@ def text() -> str:
     return README.read_text(encoding="utf-8")
 
 
-def table_rows(markdown: str, header_start: str) -> list[list[str]]:
-    """The body rows of the first table whose header row starts with ``header_start``, as cells."""
-    lines = markdown.splitlines()
-    start = next(i for i, line in enumerate(lines) if line.startswith(header_start))
-    rows = []
-    for line in lines[start + 2 :]:
-        if not line.startswith("|"):
-            break
-        rows.append([cell.strip() for cell in line.strip().strip("|").split("|")])
-    return rows
-
-
-def study_rows(markdown: str) -> list[list[str]]:
-    return table_rows(markdown, "| condition | seeds | LavaGapS5 | Dynamic-Obstacles-Random-5x5 |")
-
-
 def test_the_readme_is_short() -> None:
     count = len(text().splitlines())
     assert count <= MAX_LINES, f"README.md has {count} lines; the rest belongs under docs/"
@@ -59,12 +43,6 @@ def test_the_own_project_install_uses_the_constraints_and_the_cpu_torch() -> Non
 def test_there_is_one_quickstart_block() -> None:
     blocks = re.findall(r"```python\n(.*?)```", text(), flags=re.S)
     assert any("model.learn(" in block and ".fit(" in block for block in blocks)
-
-
-def test_the_headline_table_is_the_study_s() -> None:
-    study = (ROOT / "evaluation" / "results" / "study" / "README.md").read_text(encoding="utf-8")
-    assert study_rows(text()) == study_rows(study)
-    assert "(evaluation/results/study/README.md)" in text()
 
 
 def test_the_readme_links_every_docs_page() -> None:
