@@ -134,8 +134,22 @@ def _check_tensor(obs: Tensor) -> Tensor:
 def _as_tensor(obs: Any) -> Tensor:
     if isinstance(obs, Tensor):
         return _check_tensor(obs)
-    array = np.ascontiguousarray(_as_array(obs))
+    array = _as_array(obs)
     try:
-        return torch.from_numpy(array)
+        return _from_numpy(array)
     except TypeError:  # a dtype torch has no counterpart of
         raise ObservationError(f"expected a numeric array of observations, got dtype {array.dtype}") from None
+
+
+def _from_numpy(array: np.ndarray) -> Tensor:
+    """A tensor of ``array``'s data, C-contiguous (shared when it already is).
+
+    numpy calls an array contiguous whatever the stride of an axis of length 1, so an
+    observation reversed along such an axis (``obs[::-1]`` of one view) stays as it is
+    in :func:`numpy.ascontiguousarray`, with the negative stride torch refuses: copied.
+    """
+    array = np.ascontiguousarray(array)
+    try:
+        return torch.from_numpy(array)
+    except ValueError:  # a negative stride
+        return torch.from_numpy(array.copy())

@@ -29,7 +29,7 @@ import warnings
 import numpy as np
 import pytest
 import torch
-from hypothesis import HealthCheck, example, given, settings
+from hypothesis import HealthCheck, event, example, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 from safetensors.torch import save_file
@@ -160,7 +160,7 @@ def _shape_edits(tensor):
 def edits(draw, original):
     """One edit of a checkpoint: a description and the arguments of :func:`forge` (without rehash)."""
     metadata, tensors = original.metadata, original.tensors
-    where = draw(st.sampled_from(["header", "tensor"]) if tensors else st.just("header"))
+    where = draw(st.sampled_from(["header", "tensor", "tensor"]) if tensors else st.just("header"))
     if where == "header":
         field = draw(st.sampled_from(["config", "encoder", "format_version", "backend", "fitted", "format"]))
         how = draw(st.sampled_from(["field", "whole", "remove"]))
@@ -193,26 +193,27 @@ def edits(draw, original):
         return f"{field} = {text!r}", {"metadata": {field: text}}
     name = draw(st.sampled_from(sorted(tensors)))
     tensor = tensors[name]
-    kinds = ["shape", "dtype", "remove"] + (["element"] * 3 if tensor.numel() else [])
+    kinds = ["shape", "dtype", "remove"] + (["element"] * 6 if tensor.numel() else [])
     kind = draw(st.sampled_from(kinds))
     if kind == "remove":
         return f"tensor {name} removed", {"remove": name}
     if kind == "element":
         flat = tensor.clone().reshape(-1)
         index = draw(st.integers(0, flat.numel() - 1))
-        value = draw(
-            st.one_of(
-                _element_values(tensor),
-                st.just("negated"),
-                st.just("plus-one"),
-            )
-        )
-        if value == "negated":
-            flat[index] = -flat[index] if tensor.dtype != torch.bool else ~flat[index]
-        elif value == "plus-one":
-            flat[index] = flat[index] + 1 if tensor.dtype != torch.bool else ~flat[index]
-        else:
-            flat[index] = value
+        how = draw(st.sampled_from(["value", "negated", "plus-one", "another element's", "halved"]))
+        if how == "value":
+            flat[index] = value = draw(_element_values(tensor))
+        elif tensor.dtype == torch.bool:
+            flat[index] = value = ~flat[index]
+        elif how == "negated":
+            flat[index] = value = -flat[index]
+        elif how == "plus-one":
+            flat[index] = value = flat[index] + 1
+        elif how == "halved":
+            flat[index] = value = flat[index] / 2 if tensor.dtype.is_floating_point else flat[index] // 2
+        else:  # a value the tensor holds elsewhere: a label flipped, a count swapped
+            flat[index] = value = flat[draw(st.integers(0, flat.numel() - 1))]
+        value = value.item() if isinstance(value, torch.Tensor) else value
         return f"{name}[{index}] = {value!r}", {"tensors": {name: flat.reshape(tensor.shape)}}
     if kind == "shape":
         shaped = _shape_edits(tensor)
@@ -246,12 +247,17 @@ def _apply(path, original, edit, rehash):
 
 
 def _same_tensors(found, expected):
+    """The same tensors, byte for byte (-0.0 is not 0.0 to the digest)."""
     return set(found) == set(expected) and all(
         found[n].dtype == expected[n].dtype
         and found[n].shape == expected[n].shape
-        and torch.equal(found[n], expected[n])
+        and torch.equal(_bytes(found[n]), _bytes(expected[n]))
         for n in expected
     )
+
+
+def _bytes(tensor):
+    return tensor.detach().cpu().contiguous().reshape(-1).view(torch.uint8)
 
 
 def _valid_batch_fear(fear, count):
@@ -260,7 +266,7 @@ def _valid_batch_fear(fear, count):
 
 
 @_settings(30)
-@given(data=st.data(), rehash=st.booleans())
+@given(data=st.data(), rehash=st.sampled_from([True, True, True, False]))
 def test_an_edited_checkpoint_is_refused_or_gives_the_fear_of_its_contents(tmp_path, saved, data, rehash):
     """One edit of a checkpoint: refused, or a memory that is what the file's contents make.
 
@@ -277,7 +283,8 @@ def test_an_edited_checkpoint_is_refused_or_gives_the_fear_of_its_contents(tmp_p
       gives finite float32 fear in [0, 1] for every probe, the same fear after a
       save-and-load round trip through the library, and after appending two probes
       (the memory grown as the experience form grows it) fear that is again valid and
-      again survives a save-and-load. A tensor the loader let through inconsistent with
+      again survives a save-and-load (to a few ulps: a grown memory reads its rows from a
+      larger buffer, and sums in another order). A tensor the loader let through inconsistent with
       the others shows up as a raw exception, invalid fear, or a memory that saves
       something its own loader refuses or reads differently.
     """
@@ -292,10 +299,13 @@ def test_an_edited_checkpoint_is_refused_or_gives_the_fear_of_its_contents(tmp_p
             memory = fir_memory.load(path)
     except (UnknownBackendError, BackendImportError):
         assert "backend" in description, description
+        event("refused: backend unknown")
         return
     except CheckpointError:
         assert covered or uncovered, f"an intact checkpoint is refused ({description})"
+        event("refused")
         return
+    event("loaded, contents " + ("edited" if covered else "unchanged"))
     assert not covered or rehash, f"{description}: loads though its digest was not recomputed"
     fear = memory.fear(saved.probe)
     _valid_batch_fear(fear, len(saved.probe))
@@ -314,7 +324,9 @@ def test_an_edited_checkpoint_is_refused_or_gives_the_fear_of_its_contents(tmp_p
     grown = memory.fear(saved.probe)
     _valid_batch_fear(grown, len(saved.probe))
     memory.save(again_path)
-    assert np.array_equal(fir_memory.load(again_path).fear(saved.probe), grown), description
+    reloaded = fir_memory.load(again_path).fear(saved.probe)
+    # (a memory grown in place reads its rows from a larger buffer: the last bit may differ)
+    np.testing.assert_allclose(reloaded, grown, rtol=1e-6, atol=1e-7, err_msg=description)
 
 
 def test_the_original_checkpoint_loads_with_its_fear(tmp_path, saved):
@@ -613,7 +625,7 @@ def test_fear_of_any_array_is_refused_or_valid(fitted, obs, which):
         _valid_batch_fear(fear, len(obs))
 
 
-@pytest.mark.parametrize("layout", ["big-endian", "reversed", "strided", "fortran"])
+@pytest.mark.parametrize("layout", ["big-endian", "reversed", "one-reversed", "strided", "fortran"])
 def test_valid_observations_in_any_memory_layout_are_scored_alike(fitted, views, vectors, layout):
     """Byte order and strides are how an array is stored, not what it holds: the fear is the same."""
     for key, memory in fitted.items():
@@ -622,6 +634,8 @@ def test_valid_observations_in_any_memory_layout_are_scored_alike(fitted, views,
             obs = native.astype(native.dtype.newbyteorder(">"))
         elif layout == "reversed":
             obs, native = native[::-1], np.ascontiguousarray(native[::-1])
+        elif layout == "one-reversed":  # a stride of -1 along an axis of length 1: numpy calls it contiguous
+            obs, native = native[:1][::-1], native[:1]
         elif layout == "strided":
             obs = np.repeat(native, 2, axis=0)[::2]
         else:

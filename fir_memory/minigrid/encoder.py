@@ -8,7 +8,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from fir_memory.encoder_base import Encoder, _as_array, _check_tensor
+from fir_memory.encoder_base import Encoder, _as_array, _check_tensor, _from_numpy
 from fir_memory.errors import ObservationError
 from fir_memory.minigrid import codes
 
@@ -81,7 +81,7 @@ class MiniGridEncoder(Encoder):
         if type(obs) is np.ndarray and obs.dtype is _UINT8 and obs.shape[1:] == _VIEW:
             if obs.size:
                 self._check_codes(obs)
-            return torch.from_numpy(np.ascontiguousarray(obs)), False
+            return _from_numpy(obs), False
         if isinstance(obs, dict):
             raise ObservationError(
                 "got a dict observation; pass its 'image' entry (the fear wrappers do this for you)"
@@ -112,7 +112,7 @@ class MiniGridEncoder(Encoder):
             array = array[None]
         if array.size:
             self._check_codes(array)
-        return torch.from_numpy(np.ascontiguousarray(array)), single
+        return _from_numpy(array), single
 
     def _check_codes(self, array: np.ndarray) -> None:
         if self.channels == "object" and array.dtype is _UINT8 and _valid_objects(array):
