@@ -88,26 +88,37 @@ def vectors():
 class Saved:
     """A fitted memory, its checkpoint's bytes and header, and its fear of a fixed probe batch."""
 
-    def __init__(self, memory, raw, path, probe):
-        self.memory, self.raw, self.probe = memory, raw, probe
+    def __init__(self, key, memory, raw, path, probe):
+        self.key, self.memory, self.raw, self.probe = key, memory, raw, probe
         self.metadata, self.tensors = read(path)
         self.fear = fir_memory.load(path).fear(probe)  # (the grown memory's may differ in the last bit)
 
 
+@pytest.fixture(scope="module")
+def fitted(views, vectors):
+    """Each installed backend fitted, then grown by three appends (as experience grows it)."""
+    memories = {}
+    for key, (name, config) in BACKENDS.items():
+        if name in INSTALLED:
+            data = vectors if config.get("encoder") == "vector" else views
+            memory = fir_memory.create(name, **config)
+            memory.fit(data, seed=0)
+            memory.append(data.obs[:3], data.labels[:3])
+            memories[key] = memory
+    return memories
+
+
 @pytest.fixture(scope="module", params=sorted(BACKENDS))
-def saved(request, tmp_path_factory, views, vectors):
-    """Each backend fitted, grown by three appends, and saved once per module."""
-    name, config = BACKENDS[request.param]
-    if name not in INSTALLED:
-        pytest.skip(f"backend {name!r} is not installed")
-    data = vectors if config.get("encoder") == "vector" else views
-    memory = fir_memory.create(name, **config)
-    memory.fit(data, seed=0)
-    memory.append(data.obs[:3], data.labels[:3])
+def saved(request, tmp_path_factory, fitted, views, vectors):
+    """Each backend's memory saved once per module."""
+    memory = fitted.get(request.param)
+    if memory is None:
+        pytest.skip(f"backend {BACKENDS[request.param][0]!r} is not installed")
+    data = vectors if memory.config.encoder == "vector" else views
     path = tmp_path_factory.mktemp(request.param) / "memory.safetensors"
     memory.save(path)
     probe = np.concatenate([data.obs[:12], np.zeros_like(data.obs[:1])])  # both classes, and a blank
-    return Saved(memory, path.read_bytes(), path, probe)
+    return Saved(request.param, memory, path.read_bytes(), path, probe)
 
 
 # -- checkpoints: one edit ------------------------------------------------------------------------
@@ -291,6 +302,11 @@ def test_an_edited_checkpoint_is_refused_or_gives_the_fear_of_its_contents(tmp_p
     description, edit = data.draw(edits(saved), label="edit")
     if saved.metadata["backend"] == "knn" and description in KNOWN_BUG:
         return  # test_a_vector_knn_without_its_feature_weights_is_refused (xfail)
+    event(_check_edit(tmp_path, saved, description, edit, rehash))
+
+
+def _check_edit(tmp_path, saved, description, edit, rehash):
+    """The property of the test above for one edit; returns what happened."""
     path = tmp_path / "edited.safetensors"
     covered, uncovered = _apply(path, saved, edit, rehash)
     try:
@@ -299,34 +315,55 @@ def test_an_edited_checkpoint_is_refused_or_gives_the_fear_of_its_contents(tmp_p
             memory = fir_memory.load(path)
     except (UnknownBackendError, BackendImportError):
         assert "backend" in description, description
-        event("refused: backend unknown")
-        return
+        return "refused: backend unknown"
     except CheckpointError:
         assert covered or uncovered, f"an intact checkpoint is refused ({description})"
-        event("refused")
-        return
-    event("loaded, contents " + ("edited" if covered else "unchanged"))
+        return "refused"
     assert not covered or rehash, f"{description}: loads though its digest was not recomputed"
     fear = memory.fear(saved.probe)
     _valid_batch_fear(fear, len(saved.probe))
     if not covered:
         assert np.array_equal(fear, saved.fear), description
-        return
+        return "loaded, contents unchanged"
     state = memory.state_dict()
     _, tensors = read(path)
     assert _same_tensors({n: t.detach().cpu() for n, t in state.items()}, tensors), description
     again_path = tmp_path / "again.safetensors"
     memory.save(again_path)
     assert np.array_equal(fir_memory.load(again_path).fear(saved.probe), fear), description
-    if memory.stored_count() is None:
-        return
-    memory.append(saved.probe[:2], np.array([1, 0]))
-    grown = memory.fear(saved.probe)
-    _valid_batch_fear(grown, len(saved.probe))
-    memory.save(again_path)
-    reloaded = fir_memory.load(again_path).fear(saved.probe)
-    # (a memory grown in place reads its rows from a larger buffer: the last bit may differ)
-    np.testing.assert_allclose(reloaded, grown, rtol=1e-6, atol=1e-7, err_msg=description)
+    if memory.stored_count() is not None:
+        memory.append(saved.probe[:2], np.array([1, 0]))
+        grown = memory.fear(saved.probe)
+        _valid_batch_fear(grown, len(saved.probe))
+        memory.save(again_path)
+        reloaded = fir_memory.load(again_path).fear(saved.probe)
+        # (a memory grown in place reads its rows from a larger buffer: the last bit may differ)
+        np.testing.assert_allclose(reloaded, grown, rtol=1e-6, atol=1e-7, err_msg=description)
+    return "loaded, contents edited"
+
+
+LOADABLE_EDITS = {
+    "knn": ("values", "a stored label flipped"),
+    "knn-vector": ("values", "a stored label flipped"),
+    "hopfield": ("query_projection.weight", "a learned weight nudged"),
+    "ntm": ("controller.bias", "a learned weight nudged"),
+    "nam": ("memory", "a learned weight nudged"),
+}
+"""Per backend, an edit that leaves a consistent memory: it must load, so that the property's
+loaded branch is exercised whatever hypothesis draws."""
+
+
+def test_an_edit_that_leaves_a_consistent_memory_loads(tmp_path, saved):
+    key = saved.key
+    name, how = LOADABLE_EDITS[key]
+    tensor = saved.tensors[name].clone()
+    flat = tensor.reshape(-1)
+    flat[0] = 1 - flat[0] if how == "a stored label flipped" else flat[0] * 0.5 + 0.01
+    outcome = _check_edit(tmp_path, saved, f"{name}: {how}", {"tensors": {name: tensor}}, rehash=True)
+    if key == "nam":  # every tensor of a NAM feeds its folded read-out: refused
+        assert outcome == "refused"
+    else:
+        assert outcome == "loaded, contents edited"
 
 
 def test_the_original_checkpoint_loads_with_its_fear(tmp_path, saved):
@@ -567,17 +604,6 @@ def test_a_dataset_is_refused_or_saved_and_loaded_unchanged(tmp_path, inputs):
 # -- observations ----------------------------------------------------------------------------------
 
 
-@pytest.fixture(scope="module")
-def fitted(views, vectors):
-    memories = {}
-    for key, (name, config) in BACKENDS.items():
-        if name in INSTALLED:
-            memory = fir_memory.create(name, **config)
-            memory.fit(vectors if config.get("encoder") == "vector" else views, seed=0)
-            memories[key] = memory
-    return memories
-
-
 @st.composite
 def observation_arrays(draw):
     """Arrays of any dtype, shaped like views or vectors (often) or anything; NaN, huge values, any layout."""
@@ -640,4 +666,5 @@ def test_valid_observations_in_any_memory_layout_are_scored_alike(fitted, views,
             obs = np.repeat(native, 2, axis=0)[::2]
         else:
             obs = np.asfortranarray(native)
-        assert np.array_equal(memory.fear(obs), memory.fear(native)), key
+        # (to a few ulps: the fear cache may answer with a view's fear from a batch of another size)
+        np.testing.assert_allclose(memory.fear(obs), memory.fear(native), rtol=1e-6, atol=1e-7, err_msg=key)
