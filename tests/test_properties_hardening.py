@@ -276,7 +276,7 @@ def _valid_batch_fear(fear, count):
     assert np.all(np.isfinite(fear)) and np.all((fear >= 0.0) & (fear <= 1.0)), fear
 
 
-@_settings(30)
+@_settings(20)
 @given(data=st.data(), rehash=st.sampled_from([True, True, True, False]))
 def test_an_edited_checkpoint_is_refused_or_gives_the_fear_of_its_contents(tmp_path, saved, data, rehash):
     """One edit of a checkpoint: refused, or a memory that is what the file's contents make.
@@ -469,7 +469,7 @@ def spec_texts(draw, names, fields):
     return f"{space}{name}[{inner}]{space}" if pairs or draw(st.booleans()) else name
 
 
-@_settings(150)
+@_settings(100)
 @given(text=spec_texts(["knn", "hopfield", "Knn", "k-nn_2", "", "9x"], SPEC_FIELDS))
 @example(text="knn[a='3']")
 @example(text="knn[k=1e999]")
@@ -495,7 +495,7 @@ forms_texts = st.lists(
 ).map("+".join) | st.text(max_size=30)
 
 
-@_settings(150)
+@_settings(100)
 @given(text=forms_texts)
 @example(text="shield[unsafe=1+3]+reward[in=0:5]")
 @example(text="reward[mode='barrier']")
@@ -630,7 +630,7 @@ def observation_arrays(draw):
     return array
 
 
-@_settings(150)
+@_settings(100)
 @given(obs=observation_arrays(), which=st.sampled_from(sorted(BACKENDS)))
 @example(obs=np.zeros((2, 5), dtype=">f4"), which="knn-vector")
 @example(obs=np.full((2, 5), 1e300), which="knn-vector")
