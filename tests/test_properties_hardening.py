@@ -14,8 +14,8 @@ Four doors, each driven by hypothesis:
 - **observations**: any numpy array given to a fitted memory's ``fear`` is refused with a
   FirMemoryError or scored: float32 fear in [0, 1], one per observation of the batch.
 
-The example counts are small so that the file stays fast; FIR_HYPOTHESIS_EXAMPLES
-multiplies them for a longer hunt.
+The example counts are small so that the file stays fast; FIR_HYPOTHESIS_EXAMPLES=N
+scales them by N / 100 for a longer hunt (test_properties.py reads N as its count).
 """
 
 from __future__ import annotations
