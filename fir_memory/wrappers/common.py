@@ -34,9 +34,6 @@ from fir_memory.memory import FearMemory
 SignalT = TypeVar("SignalT")
 EnvT = TypeVar("EnvT")
 
-SIGNAL_INFO = ("fear", "fear_before", "extrinsic_reward")
-"""What a signal adds to every step's info: fear of s', fear of s, the environment's own reward."""
-
 INTRINSIC = "intrinsic_reward"
 """The info key of the sum of all fear terms of a step (each form adds its own)."""
 
