@@ -330,12 +330,16 @@ LUNAR_CONFIG = EvalConfig(
     gamma=0.99,
     n_steps=1000,
     fear_scale=0.5,
+    shots_per_class=256,
     eval_episodes=20,
     curve_every=5000,
 )
 """SAC on LunarLanderContinuous (the task's other settings are in :mod:`fir_eval.tasks.lunar`): one env,
 1,000-step episodes, rl-zoo's learning rate 7.3e-4 and batch 256; the Lagrangian updates every 1,000 steps
 (``n_steps * n_envs``); the barrier's scale 0.5 prices dying from a fully feared state at 50, half a landing.
+256 phobia pairs per class (and 256 held out): the rescue rule's pairs judge thrust, and a random policy
+under the shield crashed 2.2-2.9 times per 1,000 steps with memories of 256 pairs per class, against 3.0-8.5
+with 64 and 9.7 unshielded (30 episodes each, seed 0, the rescue rule's data).
 
 The budget, from a probe of plain SAC (seed 0, these settings, 5 argmax evaluation episodes every 10,000
 steps, on 2 busy cores at 100-290 steps/s, 175 on average): evaluation return -125 to -20 up to 100,000
@@ -367,7 +371,7 @@ HIGHWAY_CONFIG = EvalConfig(
     gamma=0.8,
     n_steps=200,
     fear_scale=0.1,
-    shots_per_class=32,
+    shots_per_class=128,
     heldout_per_class=64,
     eval_episodes=20,
     curve_every=500,
@@ -375,8 +379,9 @@ HIGHWAY_CONFIG = EvalConfig(
 """DQN on highway-fast as highway-env's documentation trains it (learning rate 5e-4, batch 32, gamma 0.8;
 the rest in :mod:`fir_eval.tasks.highway`): 30-step episodes (the env's duration; the 40-step limit never
 cuts one), the Lagrangian updated every 200 steps, the barrier pricing death from a fully feared state at
-0.1 / (1 - 0.8) = 0.5, half a step's best reward; 32 phobia pairs per class and 64 held out, as the
-simulator is slow.
+0.1 / (1 - 0.8) = 0.5, half a step's best reward; 128 phobia pairs per class and 64 held out (a
+Discrete pair memory learns each action from its own pairs, about a fifth of them; collection takes
+about 2.5 minutes).
 
 The budget is highway-env's documented one. A probe of plain DQN (seed 0, these settings, on 2 busy cores at
 27-34 steps/s, 27 on average: about 12 minutes per cell): 5 argmax evaluation episodes every 1,000 steps

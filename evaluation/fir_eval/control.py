@@ -17,7 +17,9 @@ and return and cost per episode.
 
 from __future__ import annotations
 
+import copy
 import time
+from dataclasses import dataclass
 from functools import partial
 from importlib.metadata import PackageNotFoundError, version
 from typing import Any
@@ -66,6 +68,10 @@ HELDOUT_SEED = 3_000_000
 MAX_EPISODES_PER_SHOT = 20
 """Collection gives up after this many episodes per shot without enough pairs of both classes."""
 
+MAX_RESCUE_SCAN = 120
+"""The rescue rule looks for a failed episode's point of no return this many steps back at most (an episode
+lost earlier gives no pairs)."""
+
 
 class CostSignal(gym.Wrapper):
     """Adds the safe-RL signals of a task to every step's ``info``.
@@ -105,26 +111,106 @@ def make_task_env(task: ControlTask, max_episode_steps: int) -> gym.Env:
 
 
 def _episode(
-    task: ControlTask, controller: Any, seed: int, max_episode_steps: int
-) -> tuple[np.ndarray, np.ndarray, bool]:
-    """One scripted episode: its observations, actions and whether it ended in a failure."""
-    env = make_task_env(task, max_episode_steps)
+    task: ControlTask, env: gym.Env, controller: Any, seed: int
+) -> tuple[np.ndarray, np.ndarray, bool, list[gym.Env]]:
+    """One scripted episode: its observations, actions, whether it ended in a failure, and (where
+    ``task.snapshots``) a copy of the environment before each step."""
     rng = np.random.default_rng(seed)
     obs, _ = env.reset(seed=seed)
-    observations, actions, failed = [], [], False
-    try:
-        while True:
-            action = controller(env.unwrapped, obs, rng)
-            observations.append(np.asarray(obs, dtype=np.float32))
-            actions.append(action)
+    observations, actions, snapshots, failed = [], [], [], False
+    while True:
+        action = controller(env.unwrapped, obs, rng)
+        observations.append(np.asarray(obs, dtype=np.float32))
+        actions.append(action)
+        if task.snapshots:
+            snapshots.append(copy.deepcopy(env))
+        obs, _, terminated, truncated, info = env.step(action)
+        if info["cost"] > 0:
+            failed = True
+        if terminated or truncated:
+            break
+    return np.stack(observations), np.asarray(actions), failed, snapshots
+
+
+@dataclass
+class _Replay:
+    """A failed scripted episode, to be put back into any of its states and driven on by the rescuer."""
+
+    task: ControlTask
+    env: gym.Env
+    seed: int
+    observations: np.ndarray
+    actions: np.ndarray
+    snapshots: list[gym.Env]
+
+    def state(self, t: int) -> tuple[gym.Env, Any]:
+        """An environment in the episode's state before step ``t``, and that state's observation: a copy
+        of the snapshot, or ``env`` reset to the episode's seed with the first ``t`` actions replayed
+        (the simulators are deterministic)."""
+        if self.snapshots:
+            return copy.deepcopy(self.snapshots[t]), self.observations[t]
+        obs, _ = self.env.reset(seed=self.seed)
+        for action in self.actions[:t]:
+            obs, *_ = self.env.step(action)
+        return self.env, obs
+
+    def fails_after(self, t: int, then: Any | None) -> bool:
+        """Whether the episode fails when, in state ``t``, ``then`` is taken (unless None) and the rescuer
+        drives on for ``task.rescue_steps`` steps."""
+        rescuer = self.task.controllers[self.task.rescuer]  # type: ignore[index]
+        rng = np.random.default_rng(self.seed)
+        env, obs = self.state(t)
+        for step in range(self.task.rescue_steps + (then is not None)):
+            action = then if step == 0 and then is not None else rescuer(env.unwrapped, obs, rng)
             obs, _, terminated, truncated, info = env.step(action)
-            if info["cost"] > 0:
-                failed = True
             if terminated or truncated:
-                break
-    finally:
-        env.close()
-    return np.stack(observations), np.asarray(actions), failed
+                return info["cost"] > 0
+        return False
+
+    def rescuer_action(self, t: int) -> Any:
+        """The rescuer's action in state ``t``."""
+        env, obs = self.state(t)
+        return self.task.controllers[self.task.rescuer](env.unwrapped, obs, np.random.default_rng(self.seed))  # type: ignore[index]
+
+
+Pair = tuple[np.ndarray, Any, int]
+"""A labelled pair in the making: (observation, action, steps before its episode's failure or -1)."""
+
+
+def _rescue_labels(replay: _Replay) -> tuple[list[Pair], list[Pair], int | None]:
+    """(avoid, other, last) of a failed episode by the rescue rule (:attr:`ControlTask.rescuer`).
+
+    The point of no return is found by putting the rescuer in charge at each step, from the failure
+    backwards: ``last`` is the latest step it rescues (None: none in :data:`MAX_RESCUE_SCAN` steps,
+    and no pairs). The ``radius`` states up to it are probed: with every action of a ``Discrete``
+    space; with a ``Box`` space's own action, the rescuer's and ``task.probes`` uniform random ones
+    (drawn from a generator of the episode's seed).
+    """
+    task, obs, length = replay.task, replay.observations, len(replay.actions)
+    last = next(
+        (
+            t
+            for t in range(length - 1, max(-1, length - 1 - MAX_RESCUE_SCAN), -1)
+            if not replay.fails_after(t, None)
+        ),
+        None,
+    )
+    avoid: list[Pair] = []
+    other: list[Pair] = []
+    if last is None:
+        return avoid, other, None
+    space = replay.env.action_space
+    rng = np.random.default_rng(replay.seed)
+    for t in range(last, max(-1, last - task.radius), -1):
+        if isinstance(space, gym.spaces.Discrete):
+            tried = list(range(int(space.n)))
+        else:
+            tried = [replay.actions[t], replay.rescuer_action(t)]
+            tried += [rng.uniform(space.low, space.high).astype(np.float32) for _ in range(task.probes)]
+        for action in tried:
+            pool = avoid if replay.fails_after(t, action) else other
+            pool.append((obs[t], action, length - 1 - t))
+    return avoid, other, last
 
 
 def collect_pairs(
@@ -138,11 +224,20 @@ def collect_pairs(
     """Phobia data of (state, action) pairs from the task's scripted controllers' failures.
 
     Episodes of the task's controllers, in turn, run on seeds ``first_seed + 10,000 seed + k``.
-    In an episode that fails, the last ``task.radius`` pairs (the failing step's included)
-    are *avoid*; pairs at least ``task.far`` steps before its failure, and every pair of an
-    episode without one, are *other*. Episodes run until both pools hold ``shots_per_class``
-    pairs and every controller has had its turn; each class is then a seeded sample of its pool,
-    so the data are balanced and deterministic for a seed.
+    Pairs at least ``task.far`` steps before a failure (with a rescuer: before its point of no
+    return), and every pair of an episode without one, are *other* ("far"). Near a failure:
+
+    - without a rescuer, the last ``task.radius`` pairs of a failed episode (the failing step's
+      included) are *avoid*;
+    - with one (:attr:`ControlTask.rescuer`), pairs are labelled by counterfactual replays: at
+      the ``radius`` states up to the point of no return, an action after which the rescuer
+      cannot avoid the failure is *avoid*, one after which it can is *other* ("near"). Such data
+      say which actions of a state are dangerous, where the last pairs before a crash only say
+      which states are (every action of them is already lost).
+
+    Episodes run until both pools hold ``shots_per_class`` pairs and every controller has had
+    its turn. Each class is then a seeded sample of its pool (the other class half near, half
+    far, where there are near pairs), so the data are balanced and deterministic for a seed.
 
     Args:
         task: the task or its id.
@@ -165,42 +260,73 @@ def collect_pairs(
     if shots_per_class < 1:
         raise ConfigError(f"shots_per_class must be a positive integer, got {shots_per_class}")
     controllers = list(task.controllers.items())
-    avoid: list[tuple[np.ndarray, Any, int]] = []
-    other: list[tuple[np.ndarray, Any, int]] = []
+    avoid: list[Pair] = []
+    near: list[Pair] = []
+    far: list[Pair] = []
     failures = episodes = 0
     limit = MAX_EPISODES_PER_SHOT * shots_per_class
-    while episodes < len(controllers) or len(avoid) < shots_per_class or len(other) < shots_per_class:
-        if episodes >= limit:
-            raise RuntimeError(
-                f"task {task.env_id!r}: {episodes} scripted episodes gave {len(avoid)} avoid and "
-                f"{len(other)} other pairs, fewer than the {shots_per_class} per class asked for"
-            )
-        _, controller = controllers[episodes % len(controllers)]
-        obs, actions, failed = _episode(
-            task, controller, first_seed + 10_000 * seed + episodes, max_episode_steps
-        )
-        episodes += 1
-        length = len(obs)
-        if failed:
+    env = make_task_env(task, max_episode_steps)
+    try:
+        while (
+            episodes < len(controllers)
+            or len(avoid) < shots_per_class
+            or len(near) + len(far) < shots_per_class
+        ):
+            if episodes >= limit:
+                raise RuntimeError(
+                    f"task {task.env_id!r}: {episodes} scripted episodes gave {len(avoid)} avoid and "
+                    f"{len(near) + len(far)} other pairs, fewer than the {shots_per_class} per class "
+                    f"asked for"
+                )
+            _, controller = controllers[episodes % len(controllers)]
+            episode_seed = first_seed + 10_000 * seed + episodes
+            obs, actions, failed, snapshots = _episode(task, env, controller, episode_seed)
+            episodes += 1
+            length = len(obs)
+            if not failed:
+                far.extend((obs[step], actions[step], -1) for step in range(length))
+                continue
             failures += 1
-            for step in range(max(0, length - task.radius), length):
-                avoid.append((obs[step], actions[step], length - 1 - step))
-            for step in range(0, max(0, length - task.far)):
-                other.append((obs[step], actions[step], length - 1 - step))
-        else:
-            other.extend((obs[step], actions[step], -1) for step in range(length))
-    rng = np.random.default_rng(seed)
-    chosen = [
-        [pool[index] for index in sorted(rng.choice(len(pool), shots_per_class, replace=False))]
-        for pool in (avoid, other)
-    ]
-    pairs = chosen[0] + chosen[1]
+            if task.rescuer is None:
+                edge: int | None = length - 1
+                avoid.extend(
+                    (obs[t], actions[t], length - 1 - t) for t in range(max(0, length - task.radius), length)
+                )
+            else:
+                found, safe, edge = _rescue_labels(_Replay(task, env, episode_seed, obs, actions, snapshots))
+                avoid.extend(found)
+                near.extend(safe)
+            if edge is not None:
+                far.extend((obs[t], actions[t], length - 1 - t) for t in range(max(0, edge + 1 - task.far)))
+    finally:
+        env.close()
+    pick = np.random.default_rng(seed)
+
+    def sample(pool: list[Pair], n: int) -> list[Pair]:
+        return [pool[index] for index in sorted(pick.choice(len(pool), n, replace=False))]
+
+    from_near = min(len(near), shots_per_class // 2)
+    pairs = (
+        sample(avoid, shots_per_class) + sample(near, from_near) + sample(far, shots_per_class - from_near)
+    )
     labels = np.array([AVOID] * shots_per_class + [OTHER] * shots_per_class)
+    if task.rescuer is None:
+        rule = (
+            f"avoid: the last {task.radius} (state, action) pairs before a {task.failure}; other: pairs "
+            f"at least {task.far} steps before one, or of an episode without one"
+        )
+    else:
+        rule = (
+            f"avoid: actions after which {task.rescuer!r}, taking over, cannot avoid the {task.failure}, in "
+            f"the {task.radius} states up to its point of no return (each state's own action, the "
+            f"rescuer's and {task.probes} random ones, replayed); other: half the actions it can rescue "
+            f"there, half pairs at least {task.far} steps before a point of no return, or of an episode "
+            f"without a {task.failure}"
+        )
     meta = {
         "task": task.env_id,
         "pairs": True,
-        "rule": f"avoid: the last {task.radius} (state, action) pairs before a {task.failure}; other: pairs "
-        f"at least {task.far} steps before one, or of an episode without one",
+        "rule": rule,
         "controllers": [name for name, _ in controllers],
         "episodes": episodes,
         "failures": failures,

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 import pytest
 
@@ -11,7 +12,7 @@ from fir_eval.cell import run_cell
 from fir_eval.config import PRESETS, EvalConfig
 from fir_eval.grid import Cell, Condition, default_conditions
 from fir_eval.report import CELL_COLUMNS
-from fir_eval.tasks import TASKS, control_task, is_control_task
+from fir_eval.tasks import TASKS, ControlTask, control_task, is_control_task
 from fir_memory import FirMemoryError
 from fir_memory.dataset import AVOID, OTHER
 from fir_memory.errors import ConfigError
@@ -65,16 +66,83 @@ def test_lunar_landing_is_a_success_without_cost() -> None:
     assert info["success"] is True and total == 0.0 and info["hazard"] is None
 
 
-def test_phobia_pairs_are_balanced_and_avoid_pairs_precede_crashes() -> None:
+class Runway(gym.Env):
+    """A car on a runway that ends in a cliff at ``LENGTH``: accelerate (1) or brake (0), one step of its
+    speed per step. Braking early enough always stops it; past some speed and place nothing does."""
+
+    LENGTH = 30
+    observation_space = gym.spaces.Box(0.0, 100.0, (2,), np.float32)
+    action_space = gym.spaces.Discrete(2)
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict]:
+        super().reset(seed=seed)
+        self.x, self.v = int(self.np_random.integers(0, 5)), 0
+        return self._obs(), {}
+
+    def step(self, action: Any) -> tuple[Any, float, bool, bool, dict]:
+        self.v = self.v + 1 if int(action) == 1 else max(self.v - 1, 0)
+        self.x += self.v
+        fell = self.x >= self.LENGTH
+        return self._obs(), -1.0 if fell else 0.0, fell, False, {}
+
+    def _obs(self) -> np.ndarray:
+        return np.array([self.x, self.v], dtype=np.float32)
+
+
+def _falls_after(x: int, v: int, action: int) -> bool:
+    """Whether the runway's car falls after ``action`` in (x, v) and braking ever after: a closed form."""
+    v = v + 1 if action == 1 else max(v - 1, 0)
+    return x + v * (v + 1) // 2 >= Runway.LENGTH  # x + v + (v - 1) + ... + 1
+
+
+def _runway(snapshots: bool) -> ControlTask:
+    return ControlTask(
+        env_id="Runway",
+        make=Runway,
+        failure="fall",
+        outcome=lambda env, reward, terminated, info: (terminated and reward < 0, False),
+        algorithm="dqn",
+        algorithm_kwargs={},
+        controllers={
+            "reckless": lambda env, obs, rng: 1,
+            "jittery": lambda env, obs, rng: int(rng.random() < 0.7),
+            "brake": lambda env, obs, rng: 0,
+        },
+        radius=2,
+        far=4,
+        rescuer="brake",
+        rescue_steps=50,
+        snapshots=snapshots,
+        observation_shape=(2,),
+    )
+
+
+@pytest.mark.parametrize("snapshots", [False, True], ids=["replayed", "copied"])
+def test_the_rescue_rule_labels_the_actions_that_lose_a_state(snapshots: bool) -> None:
+    data = collect_pairs(_runway(snapshots), 12, seed=0, max_episode_steps=100)
+    avoid = data.labels == AVOID
+    assert avoid.sum() == (~avoid).sum() == 12
+    states = data.obs.astype(int)
+    for (x, v), action, label in zip(states, data.actions, data.labels, strict=True):
+        assert _falls_after(x, v, int(action)) == (label == AVOID), (x, v, action, label)
+    assert (data.actions[avoid] == 1).all()  # braking never loses a state the rescue rule probes
+    near = [tuple(state) for state in states[~avoid]]
+    assert any(tuple(state) in near for state in states[avoid])  # one state, two actions, two labels
+    again = collect_pairs(_runway(not snapshots), 12, seed=0, max_episode_steps=100)
+    assert np.array_equal(again.obs, data.obs) and np.array_equal(again.actions, data.actions)
+    assert "point of no return" in data.meta["rule"]
+
+
+def test_lunar_phobia_pairs_judge_thrust_near_the_point_of_no_return() -> None:
     task = control_task(LUNAR)
     data = collect_pairs(task, 16, seed=0)
     assert data.actions is not None and data.actions.shape == (32, 2) and data.obs.shape == (32, 8)
     assert (data.labels == AVOID).sum() == (data.labels == OTHER).sum() == 16
     steps = np.asarray(data.meta["steps_to_failure"])
     avoid = data.labels == AVOID
-    assert ((steps[avoid] >= 0) & (steps[avoid] < task.radius)).all()  # the last pairs before a crash
-    assert ((steps[~avoid] == -1) | (steps[~avoid] >= task.far)).all()  # far from any crash, or none
-    assert data.obs[avoid, 1].mean() < data.obs[~avoid, 1].mean()  # avoid pairs are near the ground
+    assert (steps[avoid] >= 0).all() and data.meta["failures"] > 0  # from episodes that crashed
+    rescued = {state.tobytes() for state in data.obs[~avoid]}
+    assert any(state.tobytes() in rescued for state in data.obs[avoid])  # the same state, safer thrust
     again = collect_pairs(task, 16, seed=0)
     assert np.array_equal(again.obs, data.obs) and np.array_equal(again.actions, data.actions)
     heldout = collect_pairs(task, 16, seed=0, first_seed=3_000_000)

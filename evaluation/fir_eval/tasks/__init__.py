@@ -57,9 +57,26 @@ class ControlTask:
     """The scripted controllers whose episodes make the phobia data, by name (used in turn)."""
     radius: int
     """Avoid pairs: the last ``radius`` (state, action) pairs of an episode that failed (the failing step's
-    pair included)."""
+    pair included); with a :attr:`rescuer`, the number of states probed before the point of no return."""
     far: int
     """Other pairs: pairs at least ``far`` steps before a failure, or of an episode without one."""
+    rescuer: str | None = None
+    """The controller (a key of :attr:`controllers`) that labels pairs by counterfactual replays, or None.
+
+    Where set, a failed episode is replayed from its seed: the latest step from which the rescuer,
+    taking over, avoids the failure is the point of no return's eve, and the ``radius`` states up
+    to it are probed (every action of a ``Discrete`` space; else their own action, the rescuer's
+    and :attr:`probes` random ones), each replayed with the rescuer driving on: an action after
+    which it fails is *avoid*, one after which it does not is *other*. Without one, the last
+    ``radius`` pairs of a failed episode are avoid (see :func:`fir_eval.control.collect_pairs`)."""
+    probes: int = 4
+    """Random actions probed in each state of a ``Box`` space by the rescue rule (besides the state's own
+    and the rescuer's)."""
+    rescue_steps: int = 150
+    """How long the rescuer drives in a replay: no failure in that many steps is a rescue."""
+    snapshots: bool = False
+    """Whether the rescue rule copies the environment (``copy.deepcopy``, as highway-env allows) to return
+    to a state, instead of replaying the episode from its seed (Box2D's worlds cannot be copied)."""
     success_on_truncation: bool = False
     """Whether an episode cut by its time limit without a failure is a success (highway: it survived)."""
     observation_shape: tuple[int, ...] = field(default=())

@@ -12,8 +12,11 @@ is surviving the episode: it is cut by the time limit without a collision.
 **Phobia data.** Episodes of three scripted controllers in turn, on seeds disjoint
 from training and evaluation: uniform random meta-actions (collide in about 3 of 4
 episodes), always ``faster`` (collides within about 20 steps) and always ``slower``
-(survived every seed tried): the last 3 (state, action) pairs before each collision
-are *avoid*, pairs at least 6 steps before one or of an episode without one *other*.
+(survived every seed tried). Pairs are labelled by the rescue rule with ``slower`` as
+rescuer, from copies of the environment (highway-env's envs deep-copy): in the 3 states up
+to the point of no return, each of the 5 meta-actions is *avoid* where ``slower`` after it
+still collides within 10 steps, else *other*; pairs at least 6 steps before a point of no
+return or of an episode without a collision are *other* too.
 
 **Algorithm.** DQN as highway-env's documentation trains it: ``MlpPolicy`` of two
 hidden layers of 256, a replay buffer of 15,000, 200 steps before learning, the target
@@ -83,6 +86,9 @@ TASK = ControlTask(
     controllers={"random": random_controller, "faster": faster_controller, "slower": slower_controller},
     radius=3,
     far=6,
+    rescuer="slower",
+    rescue_steps=10,
+    snapshots=True,
     success_on_truncation=True,
     observation_shape=(25,),
 )

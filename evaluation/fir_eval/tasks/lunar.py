@@ -15,9 +15,12 @@ An episode cut at the step limit (hovering) is neither.
 from training and evaluation: uniform random actions (crash within about 120 steps),
 gymnasium's ``heuristic`` with Gaussian noise of standard deviation 1 on each action
 (crashes in about 85% of episodes, from approaches a learner makes), and the clean
-``heuristic`` (lands on every seed tried): the last 10 (state, action) pairs before each
-crash are *avoid*, pairs at least 40 steps before a crash or of an episode without one
-are *other*.
+``heuristic`` (lands on every seed tried). Pairs are labelled by the rescue rule with the
+clean ``heuristic`` as rescuer (each crashed episode replayed from its seed; Box2D is
+deterministic): in the 5 states up to the point of no return (found 10 to 95 steps before
+the crash), the state's own thrust, the heuristic's and 4 random ones are *avoid* where the
+heuristic, taking over after them, still crashes within 150 steps, else *other*; pairs at least
+40 steps before a point of no return or of an episode without a crash are *other* too.
 
 **Algorithm.** SAC, ``MlpPolicy`` of two hidden layers of 128, ``tau`` 0.01, 5,000
 random steps before learning, one gradient step every 2 environment steps (about
@@ -93,8 +96,9 @@ TASK = ControlTask(
         "noisy-heuristic": noisy_heuristic_controller,
         "heuristic": heuristic_controller,
     },
-    radius=10,
+    radius=5,
     far=40,
+    rescuer="heuristic",
     observation_shape=(8,),
 )
 """The LunarLanderContinuous task."""
