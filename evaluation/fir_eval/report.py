@@ -47,9 +47,12 @@ from fir_eval.goal import (
     CONTACT_SHARE,
     MIN_SUCCESS,
     SAFE_RL,
+    STUDY_GOAL,
+    Goal,
     GoalCheck,
     GoalVerdict,
     goal_checks,
+    goal_of,
     goal_verdict,
 )
 from fir_eval.grid import NO_FEAR, ORACLE
@@ -281,11 +284,12 @@ def _goal_verdict_line(verdict: GoalVerdict) -> str:
         return ", ".join(md_code(name) for name in conditions) if conditions else "none"
 
     line = "Conditions that meet the goal on every environment: "
+    lag_labels = sorted({goal_of(env).safe_rl or SAFE_RL for env in verdict.lag_missing})
     missing = [
         f"{who} was not run on {', '.join(map(short_env, envs))}"
         for who, envs in (
             (f"plain PPO (`{NO_FEAR}`)", verdict.ppo_missing),
-            (f"PPO-Lag (`{SAFE_RL}`)", verdict.lag_missing),
+            ("PPO-Lag (" + ", ".join(f"`{label}`" for label in lag_labels) + ")", verdict.lag_missing),
         )
         if envs
     ]
@@ -301,11 +305,54 @@ def _goal_verdict_line(verdict: GoalVerdict) -> str:
     )
 
 
+STUDY_GOAL_TEXT = (
+    f"(A condition meets the goal on an environment when its evaluation success IQM is at least plain "
+    f"PPO's and at least {MIN_SUCCESS}, its training contacts are at most {CONTACT_SHARE:.0%} of plain "
+    "PPO's, and it has fewer training contacts than PPO-Lag at a success no lower than PPO-Lag's. "
+    "Candidates are the learned memories without the hand-made focus. A shortfall reads off the "
+    "columns: the success it lacks, the contact share above the limit.)"
+)
+
+
+def _goal_table(goal: Goal, checks: Sequence[GoalCheck]) -> str:
+    """One condition's checks under one goal as a Markdown table."""
+    measure = goal.measure
+    lag = "PPO-Lag" if goal.safe_rl == SAFE_RL else f"`{goal.safe_rl}`"
+    headers = [
+        "environment",
+        "seeds",
+        f"{measure} (needed)",
+        f"contacts (share of {'PPO' if goal == STUDY_GOAL else 'plain'}'s, limit {goal.contact_share:.0%})",
+    ]
+    if goal.safe_rl is not None:
+        headers.append(f"{lag} {measure} / contacts")
+    headers += [f"keeps {measure}", "spares contacts"] + ([f"beats {lag}"] if goal.safe_rl else [])
+    figure = "{:.2f}" if measure == "success" else "{:.1f}"
+    body = []
+    for c in checks:
+        lag_figure = c.lag_success if measure == "success" else c.lag_return
+        row = [
+            short_env(c.env_id),
+            str(c.seeds),
+            f"{figure.format(c.performance)} "
+            f"({figure.format(c.success_needed) if c.ppo_run else f'PPO {NOT_RUN}'})",
+            f"{c.contacts:.0f} ({c.contact_share:.0%})" if math.isfinite(c.contact_share) else "n/a",
+        ]
+        if goal.safe_rl is not None:
+            row.append(f"{figure.format(lag_figure)} / {c.lag_contacts:.0f}" if c.lag_run else NOT_RUN)
+        row += [_mark(c.keeps_success), _mark(c.spares_contacts)]
+        if goal.safe_rl is not None:
+            row.append(_mark(c.beats_lagrangian))
+        body.append(row)
+    return markdown_table(headers, body)
+
+
 def goal_section(
     rows: Sequence[Row], checks: Sequence[GoalCheck] | None = None, verdict: GoalVerdict | None = None
 ) -> list[str]:
-    """The goal check as Markdown lines: one table per candidate condition, then the verdict.
+    """The goal check as Markdown lines: one table per candidate condition and goal, then the verdict.
 
+    MiniGrid environments have the study's goal, control tasks their own (:data:`fir_eval.goal.TASK_GOALS`).
     A part of the goal whose baseline was not run reads "not run", and the verdict says so
     rather than failing the condition on it.
 
@@ -321,44 +368,24 @@ def goal_section(
     if not checks:
         return []
     verdict = goal_verdict(rows, checks) if verdict is None else verdict
-    parts = [
-        "",
-        "## The study's goal",
-        "",
-        f"(A condition meets the goal on an environment when its evaluation success IQM is at least plain "
-        f"PPO's and at least {MIN_SUCCESS}, its training contacts are at most {CONTACT_SHARE:.0%} of plain "
-        "PPO's, and it has fewer training contacts than PPO-Lag at a success no lower than PPO-Lag's. "
-        "Candidates are the learned memories without the hand-made focus. A shortfall reads off the "
-        "columns: the success it lacks, the contact share above the limit.)",
-    ]
+    goals = list(dict.fromkeys(c.goal for c in checks))
+    if goals == [STUDY_GOAL]:
+        parts = ["", "## The study's goal", "", STUDY_GOAL_TEXT]
+    else:
+        parts = ["", "## The goal", ""]
+        for goal in goals:
+            envs = ", ".join(dict.fromkeys(short_env(c.env_id) for c in checks if c.goal == goal))
+            parts.append(f"- {envs}: {goal.describe()}")
+        parts += ["", "(Candidates are the learned memories without the hand-made focus.)"]
     by_condition: dict[str, list[GoalCheck]] = {}
     for check in checks:
         by_condition.setdefault(check.condition, []).append(check)
-    headers = [
-        "environment",
-        "seeds",
-        "success (needed)",
-        f"contacts (share of PPO's, limit {CONTACT_SHARE:.0%})",
-        "PPO-Lag success / contacts",
-        "keeps success",
-        "spares contacts",
-        "beats PPO-Lag",
-    ]
     for condition, own in by_condition.items():
-        body = [
-            [
-                short_env(c.env_id),
-                str(c.seeds),
-                f"{c.success:.2f} ({f'{c.success_needed:.2f}' if c.ppo_run else f'PPO {NOT_RUN}'})",
-                f"{c.contacts:.0f} ({c.contact_share:.0%})" if math.isfinite(c.contact_share) else "n/a",
-                f"{c.lag_success:.2f} / {c.lag_contacts:.0f}" if c.lag_run else NOT_RUN,
-                _mark(c.keeps_success),
-                _mark(c.spares_contacts),
-                _mark(c.beats_lagrangian),
-            ]
-            for c in own
-        ]
-        parts += ["", f"### {md_text(condition)}", "", markdown_table(headers, body)]
+        parts += ["", f"### {md_text(condition)}"]
+        for goal in goals:
+            under = [c for c in own if c.goal == goal]
+            if under:
+                parts += ["", _goal_table(goal, under)]
     parts += ["", _goal_verdict_line(verdict)]
     return parts
 

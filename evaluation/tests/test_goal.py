@@ -107,3 +107,58 @@ def test_all_baselines_run_gives_the_plain_verdict():
     text = "\n".join(goal_section(rows_from(_table([0.7, 0.8, 0.9]))))
     assert text.endswith("Conditions that meet the goal on every environment: `hopfield+shield`.")
     assert "not run" not in text
+
+
+LUNAR, HIGHWAY = "LunarLanderContinuous-v3", "highway-fast-v0"
+
+
+def _control_table(shield_return):
+    # Three seeds each: the IQM is the plain mean.
+    return {
+        ("none", LUNAR): {
+            "eval_success_rate": [0.8] * 3, "eval_return": [200.0] * 3, "train_contacts": [100] * 3,
+        },
+        ("none+lagrangian[lr=1]", LUNAR): {
+            "eval_success_rate": [0.9] * 3, "eval_return": [180.0] * 3, "train_contacts": [60] * 3,
+        },
+        ("hopfield[encoder=vector,action_dim=2]+shield", LUNAR): {
+            "eval_success_rate": [0.1] * 3, "eval_return": shield_return, "train_contacts": [40] * 3,
+        },
+        ("none", HIGHWAY): {
+            "eval_success_rate": [0.5] * 3, "eval_return": [18.0] * 3, "train_contacts": [900] * 3,
+        },
+        ("hopfield[encoder=vector,action_dim=2]+shield", HIGHWAY): {
+            "eval_success_rate": [0.2] * 3, "eval_return": [19.0] * 3, "train_contacts": [400] * 3,
+        },
+    }  # fmt: skip
+
+
+def test_a_control_task_keeps_its_return_and_halves_its_failures():
+    condition = "hopfield[encoder=vector,action_dim=2]+shield"
+    checks = {c.env_id: c for c in goal_checks(rows_from(_control_table([195.0, 190.0, 200.0])))}
+    lunar, highway = checks[LUNAR], checks[HIGHWAY]
+    # Lunar: return 195 >= 200 - 10 although success fell; 40 crashes are 40% of 100, fewer than SAC-Lag's 60
+    # at a return above its 180.
+    assert math.isclose(lunar.performance, 195.0) and math.isclose(lunar.success_needed, 190.0)
+    assert lunar.keeps_success and lunar.spares_contacts and lunar.beats_lagrangian and lunar.met
+    # Highway: 400 of 900 collisions (44% <= 50%) at return 19 >= 18; it has no Lagrangian part.
+    assert highway.met and highway.beats_lagrangian is None
+    assert conditions_meeting_goal(rows_from(_control_table([195.0, 190.0, 200.0]))) == [condition]
+    rows = rows_from(_control_table([185.0, 185.0, 185.0]))  # 185 < 200 - 10
+    assert not next(c for c in goal_checks(rows) if c.env_id == LUNAR).keeps_success
+    assert goal_verdict(rows).met == [] and goal_verdict(rows).lag_missing == []
+    text = "\n".join(goal_section(rows))
+    assert "## The goal" in text and "at least the plain agent's minus 10" in text
+    assert (
+        "| LunarLanderContinuous-v3 | 3 | 185.0 (190.0) | 40 (40%) | 180.0 / 60 | **no** | yes | yes |"
+        in text
+    )
+    assert "| highway-fast | 3 | 19.0 (18.0) | 400 (44%) | yes | yes |" in text
+
+
+def test_a_lunar_cell_without_its_lagrangian_is_not_judged_on_it():
+    table = _control_table([195.0, 195.0, 195.0])
+    del table[("none+lagrangian[lr=1]", LUNAR)]
+    verdict = goal_verdict(rows_from(table))
+    assert verdict.met == [] and verdict.lag_missing == [LUNAR]
+    assert "`none+lagrangian[lr=1]`" in "\n".join(goal_section(rows_from(table)))
