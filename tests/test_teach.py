@@ -84,3 +84,51 @@ def test_an_off_policy_learner_remembers_the_executed_action():
     assert interventions == again > 0
     assert proposed.max() > 0.5  # the feared push it proposed, which the shield replaced
     assert executed.max() <= 0.5  # what the shield sent instead: no push into the hazard
+
+
+def dqn_on_the_corridor(blocked_reward: float | None, steps: int = 3000) -> tuple[np.ndarray, object]:
+    """DQN on the shielded corridor: its Q-values per cell, and the model."""
+    from fir_memory.wrappers.teach import ExecutedActionReplay
+
+    torch.set_num_threads(1)
+    algorithm = type("ShieldedDQN", (ExecutedActionReplay, sb3.DQN), {})
+    venv = FearShield(DummyVecEnv([Corridor]), corridor_pair_memory(), seed=0)
+    model = algorithm(
+        "MlpPolicy", venv, learning_starts=100, seed=0, device="cpu", buffer_size=5000, gamma=0.9,
+        exploration_fraction=0.5, target_update_interval=100, blocked_reward=blocked_reward,
+    )  # fmt: skip
+    model.learn(steps)
+    with torch.no_grad():
+        q = model.q_net(torch.eye(5)).numpy()
+    return q, model
+
+
+def test_blocked_transitions_teach_an_off_policy_learner_what_its_shield_blocks():
+    leaning, _ = dqn_on_the_corridor(None)
+    taught, model = dqn_on_the_corridor(-1.0)
+    # Without them forward's value in cell 3 is never learnt (the buffer holds the executed action only);
+    # with them it heads for the blocked reward, and the greedy policy alone no longer steps into the hazard.
+    assert taught[3, FORWARD] < 0 < taught[3, [0, 2]].min(), taught[3]  # rewards are >= 0: only the lesson
+    assert leaning[3, FORWARD] > taught[3, FORWARD] + 0.5, (leaning[3], taught[3])
+    assert np.argmax(taught[:3], axis=1).tolist() == [FORWARD] * 3  # forward still pays before cell 3
+    filled = model.replay_buffer.pos
+    rewards = model.replay_buffer.rewards[:filled, 0]
+    actions = model.replay_buffer.actions[:filled, 0, 0]
+    cells = model.replay_buffer.observations[:filled, 0].argmax(axis=1)
+    blocked = rewards == -1.0
+    assert blocked.sum() == model.blocked_transitions > 0
+    assert (actions[blocked] == FORWARD).all() and (cells[blocked] == 3).all()
+    assert model.replay_buffer.dones[:filled, 0][blocked].all()
+
+
+def test_blocked_transitions_are_refused_where_they_cannot_be_stored():
+    from fir_memory.wrappers.teach import ExecutedActionReplay
+
+    algorithm = type("ShieldedDQN", (ExecutedActionReplay, sb3.DQN), {})
+    two = FearShield(DummyVecEnv([Corridor] * 2), corridor_pair_memory(), seed=0)
+    with pytest.raises(NotSupportedError, match="single environment, got 2"):
+        algorithm("MlpPolicy", two, device="cpu", blocked_reward=-1.0)
+    one = FearShield(DummyVecEnv([Corridor]), corridor_pair_memory(), seed=0)
+    for bad in (float("nan"), float("inf"), True):
+        with pytest.raises(ConfigError, match="blocked_reward"):
+            algorithm("MlpPolicy", one, device="cpu", blocked_reward=bad)

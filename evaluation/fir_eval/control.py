@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import copy
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import partial
 from importlib.metadata import PackageNotFoundError, version
 from typing import Any
@@ -41,7 +41,7 @@ from fir_eval.grid import ORACLE, Cell
 from fir_eval.tasks import ControlTask, control_task
 from fir_memory.dataset import AVOID, OTHER, PhobiaDataset
 from fir_memory.errors import ConfigError
-from fir_memory.forms import LearnedShieldRule, ShieldRule
+from fir_memory.forms import FearForms, LearnedShieldRule, ShieldRule
 from fir_memory.memory import FearMemory
 from fir_memory.registry import create
 from fir_memory.wrappers.sb3 import FearExperience, FearLagrangian, FearShield
@@ -552,14 +552,42 @@ class ShieldedDQN(ExecutedActionReplay, DQN):
     """DQN whose replay buffer holds the action a learned shield executed (the true transition)."""
 
 
-def _algorithm(task: ControlTask, venv: VecEnv, config: EvalConfig, seed: int, masked: bool) -> BaseAlgorithm:
+def _blocked_transitions(label: str, forms: FearForms, task: ControlTask) -> tuple[FearForms, float | None]:
+    """The forms the environment gets, and the reward of the off-policy learner's blocked transitions.
+
+    On an off-policy task, ``shield[cost=X]`` charges the *proposal*: each replaced step also stores
+    the proposed action as a transition that ends the episode with reward -X
+    (:class:`~fir_memory.wrappers.teach.ExecutedActionReplay`), and the executed step is not charged
+    (its action was the safe one). On PPO the charge stays on the step.
+
+    Raises:
+        ConfigError: a faded cost (``fade=``) on an off-policy task.
+    """
+    shield = forms.shield
+    if shield is None or not shield.cost or task.algorithm not in ("sac", "dqn"):
+        return forms, None
+    if shield.fade is not None:
+        raise ConfigError(
+            f"condition {label!r}: on task {task.env_id!r} ({task.algorithm.upper()}) shield[cost=...] is "
+            "the reward of the blocked proposals' transitions, which does not fade: drop fade="
+        )
+    return replace(forms, shield=replace(shield, cost=0.0)), -float(shield.cost)
+
+
+def _algorithm(
+    task: ControlTask, venv: VecEnv, config: EvalConfig, seed: int, masked: bool, blocked_reward: float | None
+) -> BaseAlgorithm:
     """The task's SB3 algorithm on ``venv``, with the config's learning rate, batch size and gamma."""
     common = {"learning_rate": config.learning_rate, "gamma": config.gamma, "seed": seed, "device": "cpu"}
     kwargs = {**common, "verbose": 0, **task.algorithm_kwargs}
     if task.algorithm == "sac":
-        return ShieldedSAC("MlpPolicy", venv, batch_size=config.batch_size, **kwargs)
+        return ShieldedSAC(
+            "MlpPolicy", venv, batch_size=config.batch_size, blocked_reward=blocked_reward, **kwargs
+        )
     if task.algorithm == "dqn":
-        return ShieldedDQN("MlpPolicy", venv, batch_size=config.batch_size, **kwargs)
+        return ShieldedDQN(
+            "MlpPolicy", venv, batch_size=config.batch_size, blocked_reward=blocked_reward, **kwargs
+        )
     ppo_settings = {
         "n_steps": config.n_steps, "batch_size": config.batch_size, "n_epochs": config.n_epochs,
         "gae_lambda": config.gae_lambda, "clip_range": config.clip_range, "ent_coef": config.ent_coef,
@@ -616,6 +644,7 @@ def run_control_cell(cell: Cell, start: float | None = None) -> CellResult:
             f"condition {condition.label!r}: shield[mask=true] trains MaskablePPO; task {task.env_id!r} "
             f"trains {task.algorithm.upper()}: use shield (action replacement) instead"
         )
+    forms, blocked_reward = _blocked_transitions(condition.label, forms, task)
     limit = config.max_episode_steps
     metrics: dict[str, Any] = {}
     memory, fit_report = None, None
@@ -642,7 +671,7 @@ def run_control_cell(cell: Cell, start: float | None = None) -> CellResult:
     venv = fear_wrappers(venv, memory, forms, config, cell.seed)
     shield, lagrangian = find_wrapper(venv, FearShield), find_wrapper(venv, FearLagrangian)
     masked = forms.shield is not None and forms.shield.mask
-    model = _algorithm(task, venv, config, cell.seed, masked)
+    model = _algorithm(task, venv, config, cell.seed, masked, blocked_reward)
     monitor = ControlMonitor(config.curve_every, task.failure)
     if memory is not None:
         memory.fear_cache.reset_counts()
@@ -675,6 +704,8 @@ def run_control_cell(cell: Cell, start: float | None = None) -> CellResult:
     )
     if shield is not None:
         metrics["train_shielded"] = monitor.shielded
+    if blocked_reward is not None:
+        metrics["blocked_transitions"] = model.blocked_transitions  # type: ignore[attr-defined]
     if memory is not None and config.fear_cache:
         metrics["train_fear_cache_hit_rate"] = memory.fear_cache.hit_rate
     if isinstance(lagrangian, FearLagrangian):

@@ -243,3 +243,13 @@ def test_run_takes_control_tasks_in_envs_and_still_refuses_other_ids():
     _check_envs(["LunarLanderContinuous-v3", " highway-fast-v0", "MiniGrid-LavaGapS5-v0"])
     with pytest.raises(FirMemoryError, match="CartPole-v1"):
         _check_envs(["CartPole-v1"])
+
+
+def test_an_off_policy_shield_cost_charges_the_proposal_not_the_executed_step() -> None:
+    pytest.importorskip("highway_env", reason="the control extra (highway-env) is not installed")
+    config = TINY_CONTROL.replace(total_steps=60, max_episode_steps=30, batch_size=16, curve_every=30)
+    metrics = _metrics("knn[encoder=vector,n_actions=5]+shield[cost=1]", HIGHWAY, config)
+    assert metrics["blocked_transitions"] == metrics["train_shielded"] > 0  # one per replaced proposal
+    assert metrics["intrinsic_return"] == 0  # the executed steps are not charged
+    with pytest.raises(ConfigError, match="does not fade"):
+        _metrics("knn[encoder=vector,action_dim=2]+shield[cost=100,fade=0:10]")

@@ -37,6 +37,9 @@ which is a true transition: :class:`ExecutedActionReplay` makes its replay buffe
 store the action a learned shield sent (``info["shield_action"]``) in place of the
 one the policy proposed, so that the critic learns the value of what happened and
 the actor, trained against the critic, is pulled towards what the shield allowed.
+With ``blocked_reward`` it is also told what the proposal was worth: a *blocked
+transition* of the proposal that ends the episode with that reward, the memory's
+belief of where the proposal leads.
 """
 
 from __future__ import annotations
@@ -173,7 +176,47 @@ class ExecutedActionReplay:
     a step's ``info`` holds ``shield_action`` (a learned shield's; :mod:`fir_memory.forms.shield`),
     that action is stored, scaled as the algorithm scales a ``Box`` policy's actions; elsewhere the
     proposed one is, as without the mixin.
+
+    The executed action alone never tells the learner what the blocked proposal was worth: its
+    value is never learnt, and the policy may go on proposing it, leaning on the shield. With
+    ``blocked_reward`` set, each step whose proposal the shield replaced also stores a *blocked
+    transition*: the proposal, that reward, and the episode's end, which is what the memory
+    believes the proposal leads to (a failure). The critic then learns that the proposal fails,
+    and the policy, trained against it, stops proposing it. The transition is the memory's
+    belief, not an observation: a false alarm teaches a false failure.
+
+    Args:
+        *args: the algorithm's.
+        blocked_reward: the reward of a blocked transition (e.g. the task's failure reward), or None
+            for none. Needs a single environment: stable-baselines3's replay buffer adds a row for
+            every env at once.
+        **kwargs: the algorithm's.
+
+    Raises:
+        NotSupportedError: ``blocked_reward`` with more than one environment.
+        ConfigError: ``blocked_reward`` is not a finite number.
     """
+
+    def __init__(self, *args: Any, blocked_reward: float | None = None, **kwargs: Any) -> None:
+        if blocked_reward is not None and (
+            isinstance(blocked_reward, bool) or not np.isfinite(float(blocked_reward))
+        ):
+            raise ConfigError(f"blocked_reward must be a finite number or None, got {blocked_reward!r}")
+        super().__init__(*args, **kwargs)  # type: ignore[call-arg]
+        if blocked_reward is not None and self.n_envs != 1:  # type: ignore[attr-defined]
+            raise NotSupportedError(
+                f"blocked transitions need a single environment, got {self.n_envs}: the replay buffer "  # type: ignore[attr-defined]
+                "adds a row for every env at once"
+            )
+        self.blocked_reward = None if blocked_reward is None else float(blocked_reward)
+        self.blocked_transitions = 0
+        """Blocked transitions stored so far."""
+
+    def _buffer_action(self, action: Any, like: np.ndarray) -> np.ndarray:
+        """An action as the replay buffer stores it: scaled into [-1, 1] for a ``Box`` policy."""
+        action = np.asarray(action, dtype=like.dtype).reshape(like.shape)
+        box = hasattr(self.action_space, "low")  # type: ignore[attr-defined]
+        return self.policy.scale_action(action) if box else action  # type: ignore[attr-defined]
 
     def _store_transition(
         self,
@@ -184,13 +227,18 @@ class ExecutedActionReplay:
         dones: np.ndarray,
         infos: list[dict[str, Any]],
     ) -> None:
+        if self.blocked_reward is not None and infos[0].get("shielded") and "shield_proposed" in infos[0]:
+            normalised = self._vec_normalize_env is not None  # type: ignore[attr-defined]
+            obs = self._last_original_obs if normalised else self._last_obs  # type: ignore[attr-defined]
+            proposal = self._buffer_action(infos[0]["shield_proposed"], buffer_action[0])[None]
+            replay_buffer.add(
+                obs, obs, proposal, np.array([self.blocked_reward], np.float32), np.array([True]), [{}]
+            )
+            self.blocked_transitions += 1
         executed = [info.get("shield_action") for info in infos]
         if any(action is not None for action in executed):
             buffer_action = np.array(buffer_action, copy=True)
-            box = hasattr(self.action_space, "low")  # type: ignore[attr-defined]
             for index, action in enumerate(executed):
-                if action is None:
-                    continue
-                action = np.asarray(action, dtype=buffer_action.dtype).reshape(buffer_action[index].shape)
-                buffer_action[index] = self.policy.scale_action(action) if box else action  # type: ignore[attr-defined]
+                if action is not None:
+                    buffer_action[index] = self._buffer_action(action, buffer_action[index])
         super()._store_transition(replay_buffer, buffer_action, new_obs, reward, dones, infos)  # type: ignore[misc]
