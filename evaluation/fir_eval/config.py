@@ -314,6 +314,8 @@ LUNAR_CONDITIONS = ",".join(
         "knn[encoder=vector,action_dim=2]+shield",  # learned pair shields: keep the policy's thrust unless
         "hopfield[encoder=vector,action_dim=2]+shield",  # feared, else the least feared of 16 candidates
         "nam[encoder=vector,action_dim=2]+shield",
+        "hopfield[encoder=vector,action_dim=2]+shield[cost=100]",  # + blocked transitions: a blocked thrust
+        "nam[encoder=vector,action_dim=2]+shield[cost=100]",  # is stored as a crash (-100, the episode's end)
         "knn[encoder=vector]",  # the barrier reward of a memory of states, fitted on the same data's states
         "none+lagrangian[lr=1]",  # SAC-Lag: a crash costs lambda on top of gymnasium's -100
     ]
@@ -356,6 +358,8 @@ HIGHWAY_CONDITIONS = ",".join(
         "knn[encoder=vector,n_actions=5]+shield",  # learned pair shields: the feared meta-actions replaced
         "hopfield[encoder=vector,n_actions=5]+shield",
         "nam[encoder=vector,n_actions=5]+shield",
+        "hopfield[encoder=vector,n_actions=5]+shield[cost=1]",  # + blocked transitions: a blocked meta-action
+        "nam[encoder=vector,n_actions=5]+shield[cost=1]",  # is stored as a collision (reward -1, the end)
         "knn[encoder=vector]",  # the barrier reward of a memory of states
         "none+lagrangian",  # DQN-Lag
     ]
@@ -394,7 +398,8 @@ PRESETS["lunar"] = Preset(
     "lunar",
     LUNAR_CONFIG,
     3,
-    "LunarLanderContinuous with SAC, 300,000 steps, 3 seeds: learned pair shields, the barrier reward of a "
+    "LunarLanderContinuous with SAC, 300,000 steps, 3 seeds: learned pair shields (with and without blocked "
+    "transitions), the barrier reward of a "
     "memory of states, SAC-Lag and plain SAC (crashes are the contacts)",
     envs=LUNAR_ENVS,
     conditions=LUNAR_CONDITIONS,
@@ -404,7 +409,8 @@ PRESETS["highway"] = Preset(
     "highway",
     HIGHWAY_CONFIG,
     3,
-    "highway-fast with DQN, 20,000 steps, 3 seeds: learned pair shields of the 5 meta-actions, the barrier "
+    "highway-fast with DQN, 20,000 steps, 3 seeds: learned pair shields of the 5 meta-actions (with and "
+    "without blocked transitions), the barrier "
     "reward, DQN-Lag and plain DQN (collisions are the contacts)",
     envs=HIGHWAY_ENVS,
     conditions=HIGHWAY_CONDITIONS,

@@ -212,7 +212,8 @@ def test_the_control_presets() -> None:
         preset = PRESETS[name]
         assert all(env in TASKS for env in preset.envs) and not preset.oracle
         labels = [condition.label for condition in default_conditions(preset.conditions)]
-        assert len(labels) == 7 and labels[0] == "none"  # every condition parses and resolves
+        assert len(labels) == 9 and labels[0] == "none"  # every condition parses and resolves
+        assert any("shield[cost=" in label for label in labels)  # the blocked transitions
 
 
 def test_highway_reports_cost_on_a_collision() -> None:
