@@ -548,6 +548,37 @@ class ShieldFigures:
     eval_interventions_per_1k: float
     """The same in the evaluation with the shield."""
 
+    def learnt(self, plain: PlainFigures | None) -> bool | None:
+        """Whether the policy alone fails no more often than the plain agent's, at no lower success (None
+        where the plain agent or a figure is missing)."""
+        if plain is None:
+            return None
+        figures = (self.success_without, self.hazard_without, plain.success, plain.hazard)
+        if any(math.isnan(value) for value in figures):
+            return None
+        return self.hazard_without <= plain.hazard and self.success_without >= plain.success
+
+
+@dataclass(frozen=True)
+class PlainFigures:
+    """The plain agent (``none``) on one environment: its evaluation success and hazard rate (means over
+    seeds, as :class:`ShieldFigures`)."""
+
+    success: float
+    hazard: float
+
+
+def plain_rows(rows: Sequence[Row]) -> dict[str, PlainFigures]:
+    """The plain agent's evaluation success and hazard rate per environment it was run on."""
+    return {
+        env: PlainFigures(
+            _mean_of(rows, NO_FEAR, env, "eval_success_rate"),
+            _mean_of(rows, NO_FEAR, env, "eval_hazard_rate"),
+        )
+        for env in ordered_envs(rows)
+        if any(row.condition == NO_FEAR and row.env_id == env for row in rows)
+    }
+
 
 def shield_rows(rows: Sequence[Row]) -> dict[tuple[str, str], ShieldFigures]:
     """For every condition with a shield, per environment: evaluation success and hazard rate with the
@@ -628,6 +659,8 @@ class Analysis:
     versions: dict[str, list[str]]
     shields: dict[tuple[str, str], ShieldFigures]
     """The shielded conditions with and without their shield (:func:`shield_rows`)."""
+    plain: dict[str, PlainFigures]
+    """The plain agent's evaluation per environment (:func:`plain_rows`)."""
 
 
 def analyse(rows: Sequence[Row]) -> Analysis:
@@ -666,4 +699,5 @@ def analyse(rows: Sequence[Row]) -> Analysis:
         other=other_figures(rows, conditions),
         versions=recorded_versions(rows),
         shields=shield_rows(rows),
+        plain=plain_rows(rows),
     )

@@ -407,6 +407,26 @@ def _shield_section(analysis: Analysis) -> list[str]:
 
     conditions = list(dict.fromkeys(condition for condition, _ in analysis.shields))
     body = [[md_text(c)] + [entry(c, env) for env in envs] for c in conditions]
+    if analysis.plain:
+        plain = analysis.plain
+        body.insert(
+            0,
+            [f"{NO_FEAR} (no shield)"]
+            + [
+                f"{_rate(plain[env].success)}/{_rate(plain[env].hazard)}" if env in plain else "n/a"
+                for env in envs
+            ],
+        )
+    verdicts = {c: [analysis.shields[(c, env)].learnt(analysis.plain.get(env)) for env in envs
+                    if (c, env) in analysis.shields] for c in conditions}  # fmt: skip
+    learnt = [c for c, own in verdicts.items() if own and all(own)]
+    judged = all(verdict is not None for own in verdicts.values() for verdict in own)
+    line = (
+        "Shielded conditions whose policy alone fails no more often than plain's at no lower success, on "
+        "every environment: " + (", ".join(md_code(c) for c in learnt) if learnt else "none") + "."
+    )
+    if not judged:
+        line += " (Where plain or the evaluation without the shield is missing, nothing is judged.)"
     return [
         "",
         "## The policy with and without its shield",
@@ -418,6 +438,8 @@ def _shield_section(analysis: Analysis) -> list[str]:
         "without it; one that leans on the shield walks into hazards.",
         "",
         markdown_table(["condition"] + [short_env(env) for env in envs], body),
+        "",
+        line,
     ]
 
 

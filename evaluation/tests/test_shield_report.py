@@ -7,7 +7,7 @@ import math
 
 import pytest
 
-from fir_eval.analysis import shield_rows
+from fir_eval.analysis import PlainFigures, shield_rows
 from fir_eval.report import CELL_COLUMNS, markdown_report, write_csv
 
 from ._rows import LAVA, SHIFT, rows_from
@@ -72,7 +72,23 @@ def test_the_report_shows_both_evaluations(rows):
     text = markdown_report(rows, title="t")
     section = text.split("## The policy with and without its shield")[1].split("##")[0]
     assert "| knn+shield | 0.93/0.00 → 0.47/0.57 (16.7, 4.0) | n/a |" in section
-    assert "| none |" not in section
+    assert "| none (no shield) | 1.00/0.30 | n/a |" in section  # the plain agent, to compare with
+    # knn's policy alone fails more often than plain's (0.57 > 0.30); nam's is on SHIFT, where plain never ran
+    assert "at no lower success, on every environment: none. (Where plain" in section
+
+
+def test_a_policy_that_learnt_what_its_shield_blocks_is_named():
+    learnt = {
+        **KEPT,
+        "eval_unshielded_success_rate": [1.0, 1.0, 1.0],
+        "eval_unshielded_hazard_rate": [0.0] * 3,
+    }
+    rows = rows_from({("knn+shield", LAVA): learnt, ("none", LAVA): PLAIN})
+    section = markdown_report(rows, title="t").split("## The policy with and without its shield")[1]
+    assert "at no lower success, on every environment: `knn+shield`." in section
+    figures = shield_rows(rows)[("knn+shield", LAVA)]
+    assert figures.learnt(PlainFigures(1.0, 0.3)) and not figures.learnt(PlainFigures(1.01, 0.3))
+    assert figures.learnt(None) is None
 
 
 def test_cells_csv_carries_the_shield_columns(rows, tmp_path):
