@@ -36,6 +36,10 @@ MAX_LEARNING_RATE = 1.0
 """The largest learning rate a config takes: Adam moves each parameter by about this much per step,
 and beyond it training only diverges (a fit that diverges anyway fails, see :func:`train_episodes`)."""
 
+MAX_WEIGHT_DECAY = 10.0
+"""The largest L2 penalty a config takes: beyond it the penalty outweighs any loss of fear in [0, 1]
+(binary cross-entropy), and a fit only shrinks its weights to zero."""
+
 
 @dataclass
 class EpisodicConfig(MemoryConfig):
@@ -65,7 +69,12 @@ class EpisodicConfig(MemoryConfig):
         if self.support_per_class is not None:
             require(self, "support_per_class", self.support_per_class >= 1, "an integer >= 1 or None")
         require_positive(self, "learning_rate", maximum=MAX_LEARNING_RATE)
-        require(self, "weight_decay", self.weight_decay >= 0, "a number >= 0")
+        require(
+            self,
+            "weight_decay",
+            0 <= self.weight_decay <= MAX_WEIGHT_DECAY,
+            f"a number from 0 to {MAX_WEIGHT_DECAY:g}",
+        )
         if self.max_grad_norm is not None:
             require_positive(self, "max_grad_norm", or_none=True)
         require(self, "eval_every", self.eval_every >= 1, "an integer >= 1")

@@ -71,7 +71,19 @@ def test_4_float_fields_are_bounded_as_float32_sees_them(spec, field, value):
     assert caught.value.field == field
 
 
+@pytest.mark.parametrize(
+    ("value", "expected"),
+    [(1e6, "from 0 to 10"), (10.5, "from 0 to 10"), (-0.1, "from 0 to 10"), (float("inf"), "finite")],
+)
+@pytest.mark.parametrize("spec", ["hopfield", "nam", "ntm"])
+def test_4_weight_decay_is_bounded(spec, value, expected):
+    with pytest.raises(ConfigError, match=rf"weight_decay.*{expected}") as caught:
+        fir_memory.create(spec, weight_decay=value)
+    assert caught.value.field == "weight_decay"
+
+
 def test_4_learning_rates_up_to_one_and_smallest_normals_are_still_taken():
+    assert fir_memory.create("ntm", weight_decay=10.0).config.weight_decay == 10.0
     assert fir_memory.create("hopfield", learning_rate=1.0).config.learning_rate == 1.0
     assert fir_memory.create("knn", delta=1.2e-38).config.delta == 1.2e-38
 
