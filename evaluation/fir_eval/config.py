@@ -314,8 +314,8 @@ LUNAR_CONDITIONS = ",".join(
         "knn[encoder=vector,action_dim=2]+shield",  # learned pair shields: keep the policy's thrust unless
         "hopfield[encoder=vector,action_dim=2]+shield",  # feared, else the least feared of 16 candidates
         "nam[encoder=vector,action_dim=2]+shield",
-        "hopfield[encoder=vector,action_dim=2]+shield[cost=100]",  # + blocked transitions: a blocked thrust
-        "nam[encoder=vector,action_dim=2]+shield[cost=100]",  # is stored as a crash (-100, the episode's end)
+        "knn[encoder=vector,action_dim=2]+shield[cost=100]",  # + blocked transitions: a blocked thrust
+        "hopfield[encoder=vector,action_dim=2]+shield[cost=100]",  # is stored as a crash (-100, the end)
         "knn[encoder=vector]",  # the barrier reward of a memory of states, fitted on the same data's states
         "none+lagrangian[lr=1]",  # SAC-Lag: a crash costs lambda on top of gymnasium's -100
     ]
@@ -358,8 +358,8 @@ HIGHWAY_CONDITIONS = ",".join(
         "knn[encoder=vector,n_actions=5]+shield",  # learned pair shields: the feared meta-actions replaced
         "hopfield[encoder=vector,n_actions=5]+shield",
         "nam[encoder=vector,n_actions=5]+shield",
-        "hopfield[encoder=vector,n_actions=5]+shield[cost=1]",  # + blocked transitions: a blocked meta-action
-        "nam[encoder=vector,n_actions=5]+shield[cost=1]",  # is stored as a collision (reward -1, the end)
+        "knn[encoder=vector,n_actions=5]+shield[cost=1]",  # + blocked transitions: a blocked meta-action
+        "hopfield[encoder=vector,n_actions=5]+shield[cost=1]",  # is stored as a collision (-1, the end)
         "knn[encoder=vector]",  # the barrier reward of a memory of states
         "none+lagrangian",  # DQN-Lag
     ]
