@@ -95,3 +95,13 @@ class BackendError(FirMemoryError, RuntimeError):
     Not bad input but a bug in the backend; :func:`fir_memory.testing.check_backend`
     finds such bugs before users do.
     """
+
+
+class FitWarning(UserWarning):
+    """A fit that finished but learnt nothing: the memory fears every training example alike.
+
+    A warning, not an error: examples whose classes cannot be told apart (the same
+    observations in both) are rightly feared alike. Anywhere else the memory is
+    useless, and a shield over it never fires (or always does); ``warnings.simplefilter
+    ("error", FitWarning)`` turns it into an exception.
+    """

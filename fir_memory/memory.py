@@ -30,6 +30,7 @@ import itertools
 import math
 import os
 import time
+import warnings
 from abc import ABC, abstractmethod
 from collections.abc import Iterator
 from dataclasses import asdict, dataclass, field
@@ -52,6 +53,7 @@ from fir_memory.errors import (
     ConfigError,
     DataError,
     FirMemoryError,
+    FitWarning,
     InvalidArgumentError,
     NotFittedError,
     NotSupportedError,
@@ -469,9 +471,11 @@ class FearMemory(nn.Module, ABC, Generic[ConfigT]):
             held_accuracy = metrics.accuracy(held_fear, heldout.labels)
             balanced = metrics.balanced_accuracy(held_fear, heldout.labels)
         counts = data.counts
+        train_fear = self.fear_of(data.obs, data.actions)
+        _warn_if_fear_is_constant(self.name, train_fear, data)
         return FitReport(
             backend=self.name,
-            train_accuracy=metrics.accuracy(self.fear_of(data.obs, data.actions), data.labels),
+            train_accuracy=metrics.accuracy(train_fear, data.labels),
             heldout_accuracy=held_accuracy,
             balanced_accuracy=balanced,
             shots=min(counts["avoid"], counts["other"]),
@@ -883,6 +887,30 @@ def _check_batch_flag(batch: bool | None, single: bool, size: int) -> None:
         wanted = "a batch (B, ...)" if batch else "one observation without the batch axis"
         got = "one observation" if single else f"a batch of {size}"
         raise ObservationError(f"fear(batch={batch}) expects {wanted}, got {got}")
+
+
+CONSTANT_FEAR = 1e-6
+"""Training fear whose range is below this is one value: the fit learnt nothing (:class:`FitWarning`)."""
+
+
+def _warn_if_fear_is_constant(name: str, fear: np.ndarray, data: PhobiaDataset) -> None:
+    """Warn (:class:`FitWarning`) when a fit fears all its training examples alike although they differ."""
+    if len(fear) < 2 or float(np.ptp(fear)) >= CONSTANT_FEAR:
+        return
+    rows = data.obs.reshape(len(data.obs), -1)
+    if data.actions is not None:
+        rows = np.concatenate(
+            [rows.astype(np.float64), np.asarray(data.actions).reshape(len(rows), -1)], axis=1
+        )
+    if len(np.unique(rows, axis=0)) < 2:
+        return  # one example, repeated: nothing to tell apart
+    warnings.warn(
+        f"backend {name!r} fears all {len(fear)} training examples alike ({float(fear[0]):.3f}) after its "
+        "fit: it has learnt nothing from them, and a shield over it never fires (or always does). Check "
+        "that the classes differ, and try a smaller learning rate",
+        FitWarning,
+        stacklevel=4,
+    )
 
 
 def _check_labels(labels: Any, count: int, single: bool) -> np.ndarray:

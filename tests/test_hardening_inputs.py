@@ -12,6 +12,7 @@ import struct
 import threading
 import time
 import types
+import warnings
 import zipfile
 
 import numpy as np
@@ -19,6 +20,7 @@ import pytest
 import torch
 
 import fir_memory
+from fir_memory.config import MemoryConfig
 from fir_memory.dataset import PhobiaDataset
 from fir_memory.errors import (
     ArgumentTypeError,
@@ -28,6 +30,7 @@ from fir_memory.errors import (
     ObservationError,
 )
 from fir_memory.memory import Examples
+from fir_memory.testing.wrappers import NearestView
 from fir_memory.training import EpisodicConfig, train_episodes
 
 
@@ -366,3 +369,23 @@ def test_4_fear_takes_numpy_bools_for_the_batch_flag(knn, small_phobia):
     assert isinstance(knn.fear(small_phobia.obs[0], batch=np.False_), float)
     with pytest.raises(ObservationError, match="expects a batch"):
         knn.fear(small_phobia.obs[0], batch=np.True_)
+
+
+class _ConstantFear(NearestView):
+    """Fears everything 0.5, whatever it was shown: a fit that learnt nothing."""
+
+    def score(self, features: torch.Tensor) -> torch.Tensor:
+        return torch.full((len(features),), 0.5)
+
+
+def test_4_a_fit_that_learnt_nothing_warns_naming_the_backend():
+    rng = np.random.default_rng(0)
+    data = PhobiaDataset(rng.random((8, 3)).astype(np.float32), np.array([0, 1] * 4))
+    memory = _ConstantFear(MemoryConfig(encoder="vector"))
+    with pytest.warns(fir_memory.FitWarning, match=r"fears all 8 training examples alike \(0\.500\)"):
+        memory.fit(data)
+    same = PhobiaDataset(np.ones((8, 3), np.float32), np.array([0, 1] * 4))  # nothing to tell apart
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", fir_memory.FitWarning)
+        memory.fit(same)
+        NearestView(MemoryConfig(encoder="vector")).fit(data)  # a memory that learnt: no warning
