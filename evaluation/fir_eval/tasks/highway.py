@@ -16,7 +16,11 @@ episodes), always ``faster`` (collides within about 20 steps) and always ``slowe
 rescuer, from copies of the environment (highway-env's envs deep-copy): in the 3 states up
 to the point of no return, each of the 5 meta-actions is *avoid* where ``slower`` after it
 still collides within 10 steps, else *other*; pairs at least 6 steps before a point of no
-return or of an episode without a collision are *other* too.
+return or of an episode without a collision are *other* too. What the data teach is mostly
+"slower is safe": at seed 0 (128 pairs per class) 69 of the other pairs and 3 of the avoid
+pairs are ``slower``; on the 128 held-out pairs the fitted knn is least afraid of ``slower``
+in 103 states, hopfield in 59 and nam in 48 (nam in 24 of ``faster``); each judges the 34
+held-out ``slower`` pairs right in 0.94-0.97 of them, the other actions' in 0.56-0.83.
 
 **Algorithm.** DQN as highway-env's documentation trains it: ``MlpPolicy`` of two
 hidden layers of 256, a replay buffer of 15,000, 200 steps before learning, the target
