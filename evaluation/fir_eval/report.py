@@ -59,6 +59,7 @@ from fir_eval.grid import NO_FEAR, ORACLE
 from fir_eval.markdown import markdown_table, md_code, md_text
 from fir_eval.rows import backend_part
 from fir_eval.store import Row
+from fir_eval.tasks import TASKS, control_task
 
 __all__ = [
     "AGGREGATE",
@@ -135,16 +136,32 @@ def _number(value: object) -> str:
     return f"{value:,}" if isinstance(value, int) and not isinstance(value, bool) else str(value)
 
 
-def _settings_sentence(settings: SharedSettings) -> str:
+def _learner(envs: Sequence[str]) -> str:
+    """The learner that trained on ``envs``: PPO on MiniGrid, a control task's own algorithm ("PPO/SAC" if
+    they differ)."""
+    names = []
+    for env in envs:
+        name = "PPO"
+        if env in TASKS:
+            try:
+                name = control_task(env).algorithm.upper()
+            except ModuleNotFoundError:  # its simulator is not installed here: say no more than "training"
+                name = "training"
+        names.append(name)
+    return "/".join(dict.fromkeys(names)) or "PPO"
+
+
+def _settings_sentence(settings: SharedSettings, envs: Sequence[str] = ()) -> str:
     """The training budget and fear reward settings that hold for every cell, in words ("" if unknown)."""
     pieces = []
+    learner = _learner(envs)
     if settings.env_budgets:
         pieces.append(
-            "PPO steps per cell by environment: "
+            f"{learner} steps per cell by environment: "
             + ", ".join(f"{n} {_number(v)}" for n, v in settings.env_budgets.items())
         )
     elif settings.total_steps:
-        pieces.append(" / ".join(_number(s) for s in settings.total_steps) + " PPO steps per cell")
+        pieces.append(" / ".join(_number(s) for s in settings.total_steps) + f" {learner} steps per cell")
     if settings.eval_sampled:
         pieces.append("evaluation samples the policy's actions (its most likely ones are in `eval_argmax_*`)")
     if settings.fear_reward is not None:
@@ -505,7 +522,7 @@ def markdown_report(rows: Sequence[Row], *, title: str) -> str:
     analysis = analyse(rows)
     envs, conditions, seeds = analysis.envs, analysis.conditions, analysis.seeds
     headers = ["condition"] + [short_env(env) for env in envs] + [AGGREGATE]
-    settings = _settings_sentence(analysis.settings)
+    settings = _settings_sentence(analysis.settings, analysis.envs)
     parts = [
         f"# {title}",
         "",

@@ -254,3 +254,14 @@ def test_an_off_policy_shield_cost_charges_the_proposal_not_the_executed_step() 
     assert metrics["intrinsic_return"] == 0  # the executed steps are not charged
     with pytest.raises(ConfigError, match="does not fade"):
         _metrics("knn[encoder=vector,action_dim=2]+shield[cost=100,fade=0:10]")
+
+
+def test_a_control_task_report_names_its_learner() -> None:
+    from fir_eval.report import markdown_report
+
+    from ._rows import rows_from
+
+    metrics = {"eval_success_rate": [1.0], "eval_return": [200.0], "train_contacts": [10]}
+    assert "SAC steps per cell" in markdown_report(rows_from({("none", LUNAR): metrics}), title="t")
+    both = rows_from({("none", LUNAR): metrics, ("none", "MiniGrid-LavaGapS5-v0"): metrics})
+    assert "PPO/SAC steps per cell" in markdown_report(both, title="t")  # in the order of the environments
