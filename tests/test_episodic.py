@@ -9,6 +9,7 @@ import pytest
 import torch
 from torch import nn
 
+import fir_memory
 from fir_memory.backend import (
     DataError,
     EpisodicConfig,
@@ -74,7 +75,8 @@ def test_the_sequence_trains_then_writes_every_example_then_reports(phobia_pair)
 def test_nothing_trainable_skips_the_episodes(phobia_pair):
     train, heldout = phobia_pair
     memory = Linear(LinearConfig(learn=False))
-    report = memory.fit(train, seed=0, heldout=heldout)
+    with pytest.warns(fir_memory.FitWarning, match="'Linear' fears all 128 training examples alike"):
+        report = memory.fit(train, seed=0, heldout=heldout)  # its untrained weights fear everything 0.5
     assert memory.calls == [("write_features", 128, 0), ("report_details", 128, -1)]
     assert report.history == [] and report.details == {"written": 128}
 

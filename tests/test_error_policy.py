@@ -41,9 +41,12 @@ ALLOWED_BUILTIN_RAISES = {
 
 
 def test_every_error_class_is_a_fir_memory_error():
-    classes = [cls for _, cls in inspect.getmembers(errors, inspect.isclass) if issubclass(cls, Exception)]
+    members = inspect.getmembers(errors, inspect.isclass)
+    classes = [cls for _, cls in members if issubclass(cls, Exception) and not issubclass(cls, Warning)]
     assert len(classes) > 10
     assert all(issubclass(cls, errors.FirMemoryError) for cls in classes)
+    warned = [cls for _, cls in members if issubclass(cls, Warning)]
+    assert warned == [errors.FitWarning] and issubclass(errors.FitWarning, UserWarning)
     assert all(name in fir_memory.__all__ for name, cls in inspect.getmembers(errors, inspect.isclass))
 
 

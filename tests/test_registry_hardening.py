@@ -4,6 +4,8 @@ names that no spec can name are reported rather than listed."""
 
 from __future__ import annotations
 
+import signal
+
 import pytest
 
 from fir_memory import BackendImportError, UnknownBackendError, create, list_backends
@@ -37,8 +39,13 @@ def test_a_plugin_raising_a_base_exception_at_import_is_a_failing_plugin(plugin_
 def test_a_real_ctrl_c_during_a_plugin_import_still_stops(plugin_root):
     source = "import os, signal, time\nos.kill(os.getpid(), signal.SIGINT)\ntime.sleep(5)\n"
     install_fake_plugin(plugin_root, "fir-memory-slow", "slow", source=source)
-    with pytest.raises(KeyboardInterrupt):
-        create("slow")
+    # Python's own Ctrl-C handler: a process started in the background (`&`) inherits SIGINT ignored
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            create("slow")
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 def test_the_cli_reports_a_plugin_interrupt_as_one_error(plugin_root, capsys):
