@@ -907,7 +907,8 @@ def _warn_if_fear_is_constant(name: str, fear: np.ndarray, data: PhobiaDataset) 
     warnings.warn(
         f"backend {name!r} fears all {len(fear)} training examples alike ({float(fear[0]):.3f}) after its "
         "fit: it has learnt nothing from them, and a shield over it never fires (or always does). Check "
-        "that the classes differ, and try a smaller learning rate",
+        "that the classes differ and the backend's settings (a learning rate too large, more neighbours "
+        "than examples)",
         FitWarning,
         stacklevel=4,
     )

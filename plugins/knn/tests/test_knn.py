@@ -62,7 +62,8 @@ def test_cosine_metric_ignores_length():
 
 
 def test_k_larger_than_the_memory_uses_every_example():
-    memory = vector_memory([[0.0], [1.0]], [1, 0], k=50, kernel="uniform")
+    with pytest.warns(fir_memory.FitWarning, match="'knn' fears all 2 training examples alike"):
+        memory = vector_memory([[0.0], [1.0]], [1, 0], k=50, kernel="uniform")  # every vote is both
     assert memory.fear(np.array([0.2])) == pytest.approx(0.5)
 
 
