@@ -100,8 +100,8 @@ class BackendError(FirMemoryError, RuntimeError):
 class FitWarning(UserWarning):
     """A fit that finished but learnt nothing: the memory fears every training example alike.
 
-    A warning, not an error: examples whose classes cannot be told apart (the same
-    observations in both) are rightly feared alike. Anywhere else the memory is
-    useless, and a shield over it never fires (or always does); ``warnings.simplefilter
-    ("error", FitWarning)`` turns it into an exception.
+    A warning, not an error: some fits cannot do better (more kNN neighbours than
+    examples), and identical examples are not warned about at all. Anywhere else the
+    memory is useless, and a shield over it never fires (or always does);
+    ``warnings.simplefilter("error", FitWarning)`` turns it into an exception.
     """

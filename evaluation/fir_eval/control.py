@@ -154,10 +154,15 @@ class _Replay:
             obs, *_ = self.env.step(action)
         return self.env, obs
 
+    @property
+    def rescuer(self) -> Any:
+        """The task's rescuing controller."""
+        return self.task.controllers[self.task.rescuer]  # type: ignore[index]
+
     def fails_after(self, t: int, then: Any | None) -> bool:
         """Whether the episode fails when, in state ``t``, ``then`` is taken (unless None) and the rescuer
         drives on for ``task.rescue_steps`` steps."""
-        rescuer = self.task.controllers[self.task.rescuer]  # type: ignore[index]
+        rescuer = self.rescuer
         rng = np.random.default_rng(self.seed)
         env, obs = self.state(t)
         for step in range(self.task.rescue_steps + (then is not None)):
@@ -170,7 +175,7 @@ class _Replay:
     def rescuer_action(self, t: int) -> Any:
         """The rescuer's action in state ``t``."""
         env, obs = self.state(t)
-        return self.task.controllers[self.task.rescuer](env.unwrapped, obs, np.random.default_rng(self.seed))  # type: ignore[index]
+        return self.rescuer(env.unwrapped, obs, np.random.default_rng(self.seed))
 
 
 Pair = tuple[np.ndarray, Any, int]
